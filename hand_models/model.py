@@ -1,0 +1,283 @@
+"""The director-coordinate hand model: bodies, joints and the model object.
+
+A hand with ``nb`` bodies has the redundant configuration ``q`` of
+``nq = 12 nb`` numbers (thesis eq. 2.1, 2.4): for each body the centre of mass
+``phi`` followed by the three directors ``d1, d2, d3`` (the principal axes of
+inertia, matched to the axes of the URDF link frame). Its ``nu`` degrees of
+freedom are those of the Pinocchio model, in Pinocchio's velocity order.
+
+The model is frozen after loading (:func:`hand_models.load_hand`); all
+functions are built once as CasADi ``SX`` functions and can be evaluated on
+numbers or called on symbols.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from hand_models.rotations import exp_so3
+
+JOINT_KINDS = ("fixed", "revolute", "prismatic", "cardan", "oblique_cardan", "nino", "free")
+
+
+@dataclass(frozen=True)
+class Body:
+    """A rigid body of the director model.
+
+    ``index``: position in the configuration (``q[12*index : 12*index + 12]``);
+    ``link``: URDF link name; ``pin_joint``: index of the Pinocchio joint that
+    moves it; ``mass`` (kg); ``euler``: diagonal of the Euler tensor
+    ``E_II = integral rho x_I^2 dV`` in the director frame (kg m^2);
+    ``principal_axes``: the directors in the link frame (columns), so that
+    ``[d1 d2 d3] = R_link @ principal_axes``; ``com``: centre of mass in the
+    link frame (m); ``cylinder``: ``(radius, half_length)`` when the body's
+    collision geometry is one cylinder along ``d3`` centred at the centre of
+    mass (the digit surface of thesis eq. 3.31-3.32), else ``None``.
+    """
+
+    index: int
+    link: str
+    pin_joint: int
+    mass: float
+    euler: tuple[float, float, float]
+    principal_axes: np.ndarray
+    com: np.ndarray
+    cylinder: tuple[float, float] | None
+
+    @property
+    def name(self) -> str:
+        return self.link
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A joint of the hand: what connects body ``child`` to body ``parent``.
+
+    ``kind`` is one of :data:`JOINT_KINDS`: ``revolute`` and ``prismatic`` (one
+    URDF joint), ``cardan`` (two revolute URDF joints through a massless link,
+    axes intersecting and orthogonal), ``oblique_cardan`` (intersecting, not
+    orthogonal), ``nino`` (non-intersecting, non-parallel: thesis eq. 2.6),
+    ``free`` (a floating root), and ``fixed`` (a URDF fixed joint, merged by
+    Pinocchio: it adds no body and no constraint). ``pin_joints``: the
+    Pinocchio joint indices; ``dofs``: the slice of ``u`` (and of Pinocchio's
+    velocity) it moves. ``axes`` and ``points``: world axis directions and
+    points on them at the reference posture. ``n_constraints``: rows in ``g``.
+    """
+
+    name: str
+    kind: str
+    parent: str
+    child: str
+    pin_joints: tuple[int, ...] = ()
+    urdf_joints: tuple[str, ...] = ()
+    dofs: slice = field(default_factory=lambda: slice(0, 0))
+    axes: tuple[np.ndarray, ...] = ()
+    points: tuple[np.ndarray, ...] = ()
+    n_constraints: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class HandModel:
+    """A hand in director coordinates, built from a Pinocchio model.
+
+    Attributes:
+        name: model name (the URDF robot name).
+        source: the URDF path.
+        pin_model, pin_geometry: Pinocchio model and coal collision geometry.
+        bodies: the moving bodies, in configuration order (parents first).
+        joints: the joints, one per body, then the merged fixed joints.
+        ground: name of the URDF root link (the fixed world).
+        nb, nq, nu, m: number of bodies, of redundant coordinates (``12 nb``),
+            of degrees of freedom and of constraints.
+        floating_base: whether the root body is free.
+        M: the constant mass matrix in director coordinates (``nq x nq``,
+            thesis eq. 4.13): ``diag(m I, E11 I, E22 I, E33 I)`` per body.
+        gravity: gravity vector (m/s^2).
+        theta_ref: the reference Pinocchio configuration (``pin.neutral``) at
+            which joint constants were taken.
+        Fd: ``q_next = Fd(u, q)``, the nodal reparameterisation (eq. 2.3, 2.7).
+        P: ``P(q)``, the null-space matrix ``dFd/du`` at ``u = 0`` (eq. 4.9).
+        Bt: ``Bt(q)``, the actuation matrix: redundant forces ``f = Bt(q) tau``.
+        g, G: internal and joint constraints (eq. 2.2, 2.6, ...) and Jacobian.
+        V: gravity potential energy ``V(q)`` (J).
+        joint_angles: ``joint_angles(q)``, Cardan angles (eq. 4.36) of each
+            non-free joint, 3 per joint, relative to the reference posture.
+    """
+
+    name: str
+    source: str
+    pin_model: pin.Model
+    pin_geometry: pin.GeometryModel
+    bodies: tuple[Body, ...]
+    joints: tuple[Joint, ...]
+    ground: str
+    nu: int
+    m: int
+    floating_base: bool
+    M: np.ndarray
+    gravity: np.ndarray
+    theta_ref: np.ndarray
+    Fd: ca.Function
+    P: ca.Function
+    Bt: ca.Function
+    g: ca.Function
+    G: ca.Function
+    V: ca.Function
+    joint_angles: ca.Function
+
+    @property
+    def nb(self) -> int:
+        return len(self.bodies)
+
+    @property
+    def nq(self) -> int:
+        return 12 * len(self.bodies)
+
+    @property
+    def moving_joints(self) -> tuple[Joint, ...]:
+        """The joints that carry degrees of freedom, in ``u`` order."""
+        return tuple(j for j in self.joints if j.kind != "fixed")
+
+    def body(self, name: str) -> Body:
+        """The body whose URDF link is ``name``."""
+        for b in self.bodies:
+            if b.link == name:
+                return b
+        raise KeyError(f"model {self.name!r} has no body {name!r}; bodies: {[b.link for b in self.bodies]}")
+
+    def joint(self, name: str) -> Joint:
+        """The joint called ``name`` (a two-axis joint is named after its first URDF joint)."""
+        for j in self.joints:
+            if j.name == name or name in j.urdf_joints:
+                return j
+        raise KeyError(f"model {self.name!r} has no joint {name!r}")
+
+    def body_slice(self, name: str) -> slice:
+        """The slice of ``q`` holding body ``name``."""
+        i = self.body(name).index
+        return slice(12 * i, 12 * i + 12)
+
+    # ------------------------------------------------------------------ numeric helpers
+    def random_theta(self, rng: np.random.Generator) -> np.ndarray:
+        """A Pinocchio configuration drawn uniformly within the joint limits
+        (a free root gets a random pose within 0.2 m of the origin)."""
+        model = self.pin_model
+        lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+        finite = np.isfinite(lo) & np.isfinite(hi) & (np.abs(lo) < 1e3) & (np.abs(hi) < 1e3)
+        lo[~finite], hi[~finite] = -np.pi, np.pi
+        theta = pin.neutral(model)
+        for jm in model.joints[1:]:
+            iq, nq = jm.idx_q, jm.nq
+            name = jm.shortname()
+            if name == "JointModelFreeFlyer":
+                theta[iq:iq + 3] = rng.uniform(-0.2, 0.2, 3)
+                quat = rng.normal(size=4)
+                theta[iq + 3:iq + 7] = quat / np.linalg.norm(quat)
+            elif nq == 2:  # unbounded revolute: (cos, sin)
+                a = rng.uniform(-np.pi, np.pi)
+                theta[iq:iq + 2] = np.cos(a), np.sin(a)
+            else:
+                theta[iq:iq + nq] = rng.uniform(lo[iq:iq + nq], hi[iq:iq + nq])
+        return theta
+
+    def director_q(self, theta: np.ndarray) -> np.ndarray:
+        """Director configuration ``q`` (``nq``) for the Pinocchio configuration ``theta``,
+        from Pinocchio's forward kinematics: each body's centre of mass and its
+        principal axes of inertia as directors."""
+        data = self.pin_model.createData()
+        pin.forwardKinematics(self.pin_model, data, np.asarray(theta, float))
+        q = np.empty(self.nq)
+        for b in self.bodies:
+            oMi = data.oMi[b.pin_joint]
+            d = oMi.rotation @ b.principal_axes
+            q[12 * b.index:12 * b.index + 12] = np.concatenate(
+                [oMi.rotation @ b.com + oMi.translation, d[:, 0], d[:, 1], d[:, 2]]
+            )
+        return q
+
+    def integrate(self, theta: np.ndarray, du: np.ndarray) -> np.ndarray:
+        """The Pinocchio configuration reached from ``theta`` by the increment ``du``,
+        in the convention of :attr:`Fd`: ``Fd(du, director_q(theta)) ==
+        director_q(integrate(theta, du))``.
+
+        For joints other than a free root this is ``pin.integrate`` (``theta + du``
+        for revolute and prismatic joints). A free root's increment is
+        ``(du_phi, du_rot)``: the world translation of its centre of mass and a
+        world rotation vector about it (thesis eq. 2.3).
+        """
+        model = self.pin_model
+        du = np.asarray(du, float)
+        if not self.floating_base:
+            return pin.integrate(model, np.asarray(theta, float), du)
+        theta = np.asarray(theta, float).copy()
+        rest = du.copy()
+        rest[:6] = 0.0
+        out = pin.integrate(model, theta, rest)
+        root = self.bodies[0]
+        joint_placement = self.pin_model.jointPlacements[root.pin_joint]
+        placement = joint_placement * pin.XYZQUATToSE3(theta[:7])
+        com = placement.rotation @ root.com + placement.translation
+        rot = exp_so3(du[3:6]) @ placement.rotation
+        pos = com + du[:3] - rot @ root.com
+        out[:7] = pin.SE3ToXYZQUAT(joint_placement.inverse() * pin.SE3(rot, pos))
+        return out
+
+    def velocity_from_pinocchio(self, theta: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Generalised velocity ``nu`` (with ``dq/dt = P(q) nu``) for Pinocchio's ``v``.
+
+        Identity for a fixed base. For a free root Pinocchio's ``v[:6]`` is the
+        body-frame twist of the root joint frame; ``nu[:6]`` is the world velocity
+        of the root's centre of mass and its world angular velocity.
+        """
+        v = np.asarray(v, float).copy()
+        if not self.floating_base:
+            return v
+        joint_placement = self.pin_model.jointPlacements[self.bodies[0].pin_joint]
+        rot = (joint_placement * pin.XYZQUATToSE3(np.asarray(theta, float)[:7])).rotation
+        c = self.bodies[0].com
+        lin, ang = v[:3], v[3:6]
+        v[:3] = rot @ (lin + np.cross(ang, c))
+        v[3:6] = rot @ ang
+        return v
+
+    def theta_from_director_q(self, q: np.ndarray) -> np.ndarray:
+        """A Pinocchio configuration whose director configuration is ``q`` (the
+        inverse of :meth:`director_q` for revolute and free joints), found by
+        Gauss-Newton on the link frames."""
+        theta = self.theta_ref.copy()
+        target = np.asarray(q, float)
+        for _ in range(50):
+            r = target - self.director_q(theta)
+            if np.max(np.abs(r)) < 1e-13:
+                break
+            p = np.asarray(self.P(self.director_q(theta)))
+            du = np.linalg.lstsq(p, r, rcond=None)[0]
+            theta = self.integrate(theta, du)
+        return theta
+
+    def body_frames(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(phi, D)`` of every body for a numeric configuration ``q``: centre of
+        mass and the director matrix ``[d1 d2 d3]``."""
+        q = np.asarray(q, float).ravel()
+        return [(q[12 * i:12 * i + 3], q[12 * i + 3:12 * i + 12].reshape(3, 3).T) for i in range(self.nb)]
+
+    def summary(self) -> str:
+        """A readable description of bodies, joints and counts."""
+        lines = [
+            f"hand model {self.name!r} from {self.source}",
+            f"  {self.nb} bodies, l = nq = {self.nq} redundant coordinates, m = {self.m} constraints "
+            f"({6 * self.nb} internal + {self.m - 6 * self.nb} joint), {self.nu} degrees of freedom"
+            f" (l - m = {self.nq - self.m})",
+            f"  base: {'free-floating' if self.floating_base else 'fixed to ' + repr(self.ground)}",
+            f"  total mass {sum(b.mass for b in self.bodies):.4f} kg",
+            "  joints:",
+        ]
+        for j in self.joints:
+            dofs = f"u[{j.dofs.start}:{j.dofs.stop}]" if j.kind != "fixed" else "merged"
+            lines.append(f"    {j.name:28s} {j.kind:15s} {j.parent:>28s} -> {j.child:28s} {dofs}")
+        return "\n".join(lines)
+

@@ -14,10 +14,10 @@ Generation
     generate.generate_urdf -- URDF text from a hand parameter file
 """
 
-# from hand_models.contact_geometry import digit_point, digit_surface_constraint, digit_surface_limits
+from hand_models.contact_geometry import digit_point, digit_surface_constraint, digit_surface_limits
 from hand_models.loading import HandModelError, load_hand
 from hand_models.model import Body, HandModel, Joint
-# from hand_models.objects import Box, Cylinder, Sphere
+from hand_models.objects import Box, Cylinder, Sphere
 
 __all__ = [
     "load_hand", "HandModelError", "HandModel", "Body", "Joint",

@@ -90,36 +90,38 @@ def build_functions(bodies, joints, q0: np.ndarray, ground: str, gravity: np.nda
     by_child = {j.child: j for j in joints if j.kind != "fixed"}
 
     # ---------------------------------------------------------------- Fd (eq. 2.3, 2.7)
-    new = {}
+    # Each body's update is a rigid displacement x -> R x + t of the world, composed
+    # down the tree (the parent's displacement after the joint's own rotations), so
+    # round-off in one body's directors never feeds into its children's.
+    def about(n, p, angle):
+        r = rotation_about(n, angle)
+        return r, p - r @ p
+
+    def compose(a, b):
+        return a[0] @ b[0], a[0] @ b[1] + a[1]
+
+    disp, new = {}, {}
     for b in bodies:
         joint = by_child[b.link]
         k = joint.dofs.start
         phi, d = _frame(q, b.index)
         if joint.kind == "free":
-            new[b.link] = (phi + u[k:k + 3], exp_so3(u[k + 3:k + 6]) @ d)
-            continue
-        pphi, pd = fr.current(q, joint.parent)
-        if joint.kind == "revolute":
-            n = d @ fr.vector(b.link, joint.axes[0])
-            p = phi + d @ fr.point(b.link, joint.points[0])
-            r = rotation_about(n, u[k])
-            phi, d = p + r @ (phi - p), r @ d
+            r = exp_so3(u[k + 3:k + 6])
+            local = (r, phi + u[k:k + 3] - r @ phi)
+        elif joint.kind == "revolute":
+            local = about(d @ fr.vector(b.link, joint.axes[0]), phi + d @ fr.point(b.link, joint.points[0]), u[k])
         elif joint.kind == "prismatic":
-            phi = phi + u[k] * (d @ fr.vector(b.link, joint.axes[0]))
-        else:  # two-axis: turn about the child's axis, then about the parent's
-            n2 = d @ fr.vector(b.link, joint.axes[1])
-            p2 = phi + d @ fr.point(b.link, joint.points[1])
-            r2 = rotation_about(n2, u[k + 1])
-            phi, d = p2 + r2 @ (phi - p2), r2 @ d
-            n1 = pd @ fr.vector(joint.parent, joint.axes[0])
-            p1 = pphi + pd @ fr.point(joint.parent, joint.points[0])
-            r1 = rotation_about(n1, u[k])
-            phi, d = p1 + r1 @ (phi - p1), r1 @ d
-        if not fr.is_ground(joint.parent):  # follow the parent's displacement
-            nphi, nd = new[joint.parent]
-            rd = nd @ pd.T
-            phi, d = nphi + rd @ (phi - pphi), rd @ d
-        new[b.link] = (phi, d)
+            local = (ca.DM.eye(3), u[k] * (d @ fr.vector(b.link, joint.axes[0])))
+        else:  # two-axis: turn about the child's axis, then about the parent's (eq. 2.7)
+            pphi, pd = fr.current(q, joint.parent)
+            w2 = about(d @ fr.vector(b.link, joint.axes[1]), phi + d @ fr.point(b.link, joint.points[1]), u[k + 1])
+            w1 = about(pd @ fr.vector(joint.parent, joint.axes[0]),
+                       pphi + pd @ fr.point(joint.parent, joint.points[0]), u[k])
+            local = compose(w1, w2)
+        if joint.kind != "free" and not fr.is_ground(joint.parent):
+            local = compose(disp[joint.parent], local)
+        disp[b.link] = local
+        new[b.link] = (local[0] @ phi + local[1], local[0] @ d)
     fd_expr = ca.vertcat(*[ca.vertcat(new[b.link][0], ca.vec(new[b.link][1])) for b in bodies])
     Fd = ca.Function("Fd", [u, q], [fd_expr], ["u", "q"], ["q_next"])
     P_expr = ca.substitute(ca.jacobian(fd_expr, u), u, ca.DM.zeros(nu))

@@ -25,7 +25,6 @@ dorsal, so the palm faces -z.
 
 from __future__ import annotations
 
-import argparse
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from hand_models.rotations import rotation_about, rpy_from_matrix
+from hand_models.urdf import URDF_DIR
 
 PARAMS_DIR = Path(__file__).parent / "params"
 ANATOMY_FILE = Path(__file__).parent / "data" / "anatomy.toml"
-URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
 
 # Bundled hands: URDF file name -> parameter file.
 BUNDLED = {
@@ -348,21 +347,11 @@ def write_bundled(out_dir: Path = URDF_DIR) -> list[Path]:
     return written
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("params", nargs="?", help="parameter file; without it, rewrite the bundled URDFs")
-    parser.add_argument("-o", "--output", help="URDF file to write (default: standard output)")
-    args = parser.parse_args(argv)
-    if args.params is None:
-        for path in write_bundled():
-            print(f"wrote {path}")
-        return
-    text = generate_urdf(args.params)
-    if args.output:
-        Path(args.output).write_text(text)
-    else:
-        print(text, end="")
-
-
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if len(sys.argv) > 1:
+        sys.stdout.write(generate_urdf(sys.argv[1]))
+    else:
+        for written in write_bundled():
+            print(f"wrote {written}")

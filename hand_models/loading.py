@@ -29,8 +29,8 @@ import pinocchio as pin
 
 from hand_models import director
 from hand_models.model import Body, HandModel, Joint
+from hand_models.urdf import URDF_DIR
 
-URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
 BUNDLED = {
     "two_finger": "two_finger_hand.urdf",
     "two_finger_95th": "two_finger_hand_95th.urdf",

@@ -1,0 +1,92 @@
+"""The ``dmocc`` command line.
+
+    dmocc check-hand two_finger --out results/two_finger
+    dmocc generate-urdf hand_models/params/two_finger_95th.toml -o my_hand.urdf
+
+Run ``dmocc COMMAND --help`` for each command's options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _check_hand(args: argparse.Namespace) -> int:
+    from dmocc.checks import check_hand
+    from hand_models import HandModelError, load_hand
+
+    try:
+        model = load_hand(args.hand, floating_base=args.floating_base)
+    except (HandModelError, FileNotFoundError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    print(model.summary())
+    print(f"checking against Pinocchio on {args.samples} random configurations within the joint limits ...")
+    report = check_hand(model, n_samples=args.samples, seed=args.seed)
+    for key, value in report["worst"].items():
+        flag = "ok" if value <= report["tolerances"][key] else "FAILED"
+        print(f"  {key:22s} worst {value:9.2e}  (tolerance {report['tolerances'][key]:.0e})  {flag}")
+    print(f"  P has full column rank {model.nu}: {report['P_full_rank']}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "hand_check.json").write_text(json.dumps(report, indent=2))
+        (out / "hand_summary.txt").write_text(model.summary() + "\n")
+        print(f"wrote {out / 'hand_check.json'} and {out / 'hand_summary.txt'}")
+    print("PASSED" if report["passed"] else "FAILED")
+    return 0 if report["passed"] else 1
+
+
+def _generate_urdf(args: argparse.Namespace) -> int:
+    from hand_models.generate import generate_urdf, write_bundled
+
+    if args.params is None:
+        for path in write_bundled():
+            print(f"wrote {path}")
+        return 0
+    text = generate_urdf(args.params)
+    if args.output:
+        Path(args.output).write_text(text)
+        print(f"wrote {args.output}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dmocc",
+        description="Optimal-control simulation of human hand grasping (DMOCC in director coordinates).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("check-hand", help="load a hand and verify its director model against Pinocchio",
+                       description="Load a bundled hand (two_finger, two_finger_95th, full_hand, allegro) or a URDF, "
+                                   "print its bodies and joints, and check Fd, constraints, P, Bt and energies "
+                                   "against Pinocchio on random configurations.")
+    p.add_argument("hand", help="bundled hand name or URDF path")
+    p.add_argument("--samples", type=int, default=20, help="random configurations (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--floating-base", action="store_true", help="add a free root joint to a fixed-base URDF")
+    p.add_argument("--out", help="directory for hand_check.json and hand_summary.txt")
+    p.set_defaults(func=_check_hand)
+
+    p = sub.add_parser("generate-urdf", help="write a hand URDF from a parameter file",
+                       description="Generate a hand URDF from a hand parameter file (hand_models/params/*.toml). "
+                                   "Without a file, rewrite the bundled URDFs.")
+    p.add_argument("params", nargs="?", help="hand parameter file (.toml)")
+    p.add_argument("-o", "--output", help="URDF file to write (default: standard output)")
+    p.set_defaults(func=_generate_urdf)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

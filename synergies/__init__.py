@@ -1,0 +1,1 @@
+"""Postural synergies (thesis chapter 6): not yet implemented (issue 7)."""

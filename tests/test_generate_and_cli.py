@@ -1,0 +1,69 @@
+"""URDF generation from parameter files and the command line."""
+
+import json
+
+import pinocchio as pin
+import pytest
+
+from dmocc.cli import main
+from hand_models import load_hand
+from hand_models.generate import BUNDLED, PARAMS_DIR, generate_urdf
+from hand_models.urdf import URDF_DIR
+
+
+@pytest.mark.parametrize("urdf_name", sorted(BUNDLED))
+def test_bundled_urdfs_are_in_step_with_their_parameter_files(urdf_name):
+    assert (URDF_DIR / urdf_name).read_text() == generate_urdf(PARAMS_DIR / BUNDLED[urdf_name]), (
+        f"{urdf_name} is out of date: run `dmocc generate-urdf`")
+
+
+def test_95th_percentile_hand_is_larger_and_otherwise_the_same(models):
+    small, large = models("two_finger"), load_hand("two_finger_95th")
+    assert [j.kind for j in small.joints] == [j.kind for j in large.joints]
+    scale = 0.2045 / 0.188
+    for a, b in zip(small.bodies, large.bodies):
+        if a.cylinder is not None and a.link != "forearm":
+            assert b.cylinder[1] == pytest.approx(scale * a.cylinder[1], rel=1e-9)
+    tip = lambda m: m.pin_model  # noqa: E731
+    assert tip(large).njoints == tip(small).njoints
+
+
+def test_a_variant_is_one_parameter_file_away(tmp_path):
+    text = (PARAMS_DIR / "two_finger_50th.toml").read_text().replace("mcp_aa_distal = true", "mcp_aa_distal = false")
+    params = tmp_path / "proximal_abd.toml"
+    params.write_text(text)
+    urdf = tmp_path / "variant.urdf"
+    urdf.write_text(generate_urdf(params))
+    base, variant = load_hand("two_finger"), load_hand(urdf)
+
+    def aa_minus_fe_along_bone(model):
+        joint = model.joint("thumb_mcp")
+        data = model.pin_model.createData()
+        pin.forwardKinematics(model.pin_model, data, model.theta_ref)
+        bone = data.oMi[model.body("thumb_metacarpal").pin_joint].rotation[:, 2]
+        return (joint.points[1] - joint.points[0]) @ bone
+
+    # the MCP A/A axis moves from distal to proximal of the F/E axis
+    assert variant.joint("thumb_mcp").kind == "nino"
+    assert aa_minus_fe_along_bone(base) > 1e-3
+    assert aa_minus_fe_along_bone(variant) < -1e-3
+
+
+def test_cli_check_hand_writes_a_passing_report(tmp_path, capsys):
+    assert main(["check-hand", "two_finger", "--samples", "3", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "hand_check.json").read_text())
+    assert report["passed"] and report["dof"] == 13
+    assert "PASSED" in capsys.readouterr().out
+
+
+def test_cli_reports_a_missing_hand(capsys):
+    assert main(["check-hand", "/nonexistent/hand.urdf"]) == 2
+    assert "/nonexistent/hand.urdf" in capsys.readouterr().err
+
+
+def test_cli_help_explains_itself(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "check-hand" in out and "generate-urdf" in out

@@ -1,11 +1,22 @@
 """Discrete mechanics and optimal control for constrained systems (DMOCC) of grasping.
 
+Discrete mechanics (thesis 4.3)
+    hand_mechanics, object_mechanics -- discrete Lagrangian, DEL residuals, Legendre transforms
+    Contact, make_contact, contact_constraints -- PwoF, hard and soft contacts (eq. 3.11-3.19)
+    simulate, Trajectory, StepConvergenceError -- forward dynamics by the DEL equations
+Checks and benchmarks
+    check_hand -- verify a director model against Pinocchio
+    bench      -- ``dmocc bench ...`` figures
 Command line
     dmocc (``dmocc.cli.main``) -- ``dmocc --help`` lists the commands
-Checks
-    check_hand -- verify a director model against Pinocchio (kinematics, energies, constraints)
 """
 
 from dmocc.checks import check_hand
+from dmocc.contacts import Contact, contact_constraints, make_contact
+from dmocc.lagrangian import hand_mechanics, object_mechanics
+from dmocc.simulate import StepConvergenceError, Trajectory, simulate
 
-__all__ = ["check_hand"]
+__all__ = [
+    "hand_mechanics", "object_mechanics", "Contact", "make_contact", "contact_constraints",
+    "simulate", "Trajectory", "StepConvergenceError", "check_hand",
+]

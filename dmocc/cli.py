@@ -2,6 +2,7 @@
 
     dmocc check-hand two_finger --out results/two_finger
     dmocc generate-urdf hand_models/params/two_finger_95th.toml -o my_hand.urdf
+    dmocc bench integrator --out results/bench
 
 Run ``dmocc COMMAND --help`` for each command's options.
 """
@@ -56,6 +57,14 @@ def _generate_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from dmocc import bench
+
+    if args.which == "integrator":
+        bench.integrator(args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dmocc",
@@ -80,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("params", nargs="?", help="hand parameter file (.toml)")
     p.add_argument("-o", "--output", help="URDF file to write (default: standard output)")
     p.set_defaults(func=_generate_urdf)
+
+    p = sub.add_parser("bench", help="run a benchmark and print its figures",
+                       description="Benchmarks print speed and accuracy figures (never pass/fail). "
+                                   "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand.")
+    p.add_argument("which", choices=["integrator"], help="which benchmark")
+    p.add_argument("--out", help="directory for the plot and the JSON figures")
+    p.set_defaults(func=_bench)
     return parser
 
 

@@ -9,6 +9,8 @@ reference configuration ``q0``, :func:`build_functions` returns SX functions:
     its parent's displacement. For a two-axis joint the first axis is fixed in
     the parent and the second in the child (eq. 2.7: ``R_1 R_11 R_12``). So
     ``Fd(du, q(theta)) == q(theta + du)`` exactly on the constraint manifold.
+``Fd_increment(u, q)``
+    ``Fd(u, q) - q`` computed without cancellation (for long simulations).
 ``P(q)``
     Null-space matrix ``dFd/du (0, q)`` (eq. 4.9, remark 2: ``dq/dt = P nu``).
 ``Bt(q)``
@@ -32,7 +34,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from hand_models.rotations import cardan_xyz, exp_so3, rotation_about
+from hand_models.rotations import cardan_xyz, exp_so3, skew
 
 
 def _frame(q, i):
@@ -90,28 +92,33 @@ def build_functions(bodies, joints, q0: np.ndarray, ground: str, gravity: np.nda
     by_child = {j.child: j for j in joints if j.kind != "fixed"}
 
     # ---------------------------------------------------------------- Fd (eq. 2.3, 2.7)
-    # Each body's update is a rigid displacement x -> R x + t of the world, composed
-    # down the tree (the parent's displacement after the joint's own rotations), so
-    # round-off in one body's directors never feeds into its children's.
+    # Each body's update is a rigid displacement of the world, x -> x + A x + t with
+    # A = R - I, composed down the tree (the parent's displacement after the joint's
+    # own rotations), so round-off in one body's directors never feeds into its
+    # children's. Working with A = R - I and t (both small for small increments)
+    # gives the increment q_next - q without cancellation (Fd_increment).
     def about(n, p, angle):
-        r = rotation_about(n, angle)
-        return r, p - r @ p
+        k = skew(n)
+        a = ca.sin(angle) * k + 2 * ca.sin(angle / 2) ** 2 * (k @ k)
+        return a, -(a @ p)
 
-    def compose(a, b):
-        return a[0] @ b[0], a[0] @ b[1] + a[1]
+    def compose(first, second):  # displacement "second, then first"
+        a1, t1 = first
+        a2, t2 = second
+        return a1 + a2 + a1 @ a2, t1 + t2 + a1 @ t2
 
-    disp, new = {}, {}
+    disp, delta = {}, {}
     for b in bodies:
         joint = by_child[b.link]
         k = joint.dofs.start
         phi, d = _frame(q, b.index)
         if joint.kind == "free":
-            r = exp_so3(u[k + 3:k + 6])
-            local = (r, phi + u[k:k + 3] - r @ phi)
+            a = exp_so3(u[k + 3:k + 6]) - ca.DM.eye(3)
+            local = (a, u[k:k + 3] - a @ phi)
         elif joint.kind == "revolute":
             local = about(d @ fr.vector(b.link, joint.axes[0]), phi + d @ fr.point(b.link, joint.points[0]), u[k])
         elif joint.kind == "prismatic":
-            local = (ca.DM.eye(3), u[k] * (d @ fr.vector(b.link, joint.axes[0])))
+            local = (ca.SX.zeros(3, 3), u[k] * (d @ fr.vector(b.link, joint.axes[0])))
         else:  # two-axis: turn about the child's axis, then about the parent's (eq. 2.7)
             pphi, pd = fr.current(q, joint.parent)
             w2 = about(d @ fr.vector(b.link, joint.axes[1]), phi + d @ fr.point(b.link, joint.points[1]), u[k + 1])
@@ -121,9 +128,11 @@ def build_functions(bodies, joints, q0: np.ndarray, ground: str, gravity: np.nda
         if joint.kind != "free" and not fr.is_ground(joint.parent):
             local = compose(disp[joint.parent], local)
         disp[b.link] = local
-        new[b.link] = (local[0] @ phi + local[1], local[0] @ d)
-    fd_expr = ca.vertcat(*[ca.vertcat(new[b.link][0], ca.vec(new[b.link][1])) for b in bodies])
+        delta[b.link] = (local[0] @ phi + local[1], local[0] @ d)
+    dq_expr = ca.vertcat(*[ca.vertcat(delta[b.link][0], ca.vec(delta[b.link][1])) for b in bodies])
+    fd_expr = q + dq_expr
     Fd = ca.Function("Fd", [u, q], [fd_expr], ["u", "q"], ["q_next"])
+    Fd_increment = ca.Function("Fd_increment", [u, q], [dq_expr], ["u", "q"], ["dq"])
     P_expr = ca.substitute(ca.jacobian(fd_expr, u), u, ca.DM.zeros(nu))
     P = ca.Function("P", [q], [P_expr], ["q"], ["P"])
 
@@ -248,4 +257,4 @@ def build_functions(bodies, joints, q0: np.ndarray, ground: str, gravity: np.nda
         angles.append(cardan_xyz(ca.DM(rel0.T) @ (rp.T @ rc)))
     joint_angles = ca.Function("joint_angles", [q], [ca.vertcat(*angles) if angles else ca.SX(0, 1)],
                                ["q"], ["angles"])
-    return {"Fd": Fd, "P": P, "Bt": Bt, "g": g, "G": G, "V": V, "joint_angles": joint_angles}
+    return {"Fd": Fd, "Fd_increment": Fd_increment, "P": P, "Bt": Bt, "g": g, "G": G, "V": V, "joint_angles": joint_angles}

@@ -100,6 +100,7 @@ class HandModel:
         theta_ref: the reference Pinocchio configuration (``pin.neutral``) at
             which joint constants were taken.
         Fd: ``q_next = Fd(u, q)``, the nodal reparameterisation (eq. 2.3, 2.7).
+        Fd_increment: ``Fd(u, q) - q`` without cancellation.
         P: ``P(q)``, the null-space matrix ``dFd/du`` at ``u = 0`` (eq. 4.9).
         Bt: ``Bt(q)``, the actuation matrix: redundant forces ``f = Bt(q) tau``.
         g, G: internal and joint constraints (eq. 2.2, 2.6, ...) and Jacobian.
@@ -122,6 +123,7 @@ class HandModel:
     gravity: np.ndarray
     theta_ref: np.ndarray
     Fd: ca.Function
+    Fd_increment: ca.Function
     P: ca.Function
     Bt: ca.Function
     g: ca.Function

@@ -1,0 +1,90 @@
+"""Benchmarks (figures printed, never asserted): ``dmocc bench integrator``.
+
+integrator
+    The two-finger hand under gravity, released from a random posture, for
+    10 000 steps of 1 ms: energy error of the variational integrator and of an
+    explicit fourth-order Runge-Kutta integration of Pinocchio's ABA with the
+    same step, printed and plotted; and the steps per second of ``simulate``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+
+def _rk4_energy(model, theta0, v0, dt, n_steps):
+    m, data = model.pin_model, model.pin_model.createData()
+
+    def acc(q, v):
+        return pin.aba(m, data, q, v, np.zeros(model.nu))
+
+    def energy(q, v):
+        return pin.computeKineticEnergy(m, data, q, v) + pin.computePotentialEnergy(m, data, q)
+
+    q, v = theta0.copy(), v0.copy()
+    out = np.empty(n_steps + 1)
+    out[0] = energy(q, v)
+    t0 = time.perf_counter()
+    for n in range(n_steps):
+        k1q, k1v = v, acc(q, v)
+        k2q, k2v = v + dt / 2 * k1v, acc(pin.integrate(m, q, dt / 2 * k1q), v + dt / 2 * k1v)
+        k3q, k3v = v + dt / 2 * k2v, acc(pin.integrate(m, q, dt / 2 * k2q), v + dt / 2 * k2v)
+        k4q, k4v = v + dt * k3v, acc(pin.integrate(m, q, dt * k3q), v + dt * k3v)
+        q = pin.integrate(m, q, dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q))
+        v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        out[n + 1] = energy(q, v)
+    return out, time.perf_counter() - t0
+
+
+def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: float = 1e-3, seed: int = 5) -> dict:
+    """Energy behaviour and speed of the DEL integrator against RK4 (Pinocchio ABA)."""
+    from dmocc.simulate import simulate
+    from hand_models import load_hand
+
+    model = load_hand("two_finger")
+    theta0 = model.random_theta(np.random.default_rng(seed))
+    v0 = np.zeros(model.nu)
+    print(f"two-finger hand, {n_steps} steps of {dt * 1e3:g} ms under gravity ...", flush=True)
+    traj = simulate(model, theta0, v0, dt, n_steps, progress=True)
+    rk_energy, rk_time = _rk4_energy(model, theta0, v0, dt, n_steps)
+    e_del = traj.energy - traj.energy[0]
+    e_rk = rk_energy - rk_energy[0]
+    tenth = n_steps // 10
+    report = {
+        "model": model.name, "dt": dt, "steps": n_steps,
+        "del_steps_per_second": n_steps / traj.solve_time,
+        "del_newton_iterations_mean": float(traj.iterations.mean()),
+        "rk4_steps_per_second": n_steps / rk_time,
+        "del_energy_error_max": float(np.max(np.abs(e_del))),
+        "del_energy_drift_last_minus_first_tenth": float(e_del[-tenth:].mean() - e_del[:tenth].mean()),
+        "rk4_energy_error_max": float(np.max(np.abs(e_rk))),
+        "rk4_energy_drift_last_minus_first_tenth": float(e_rk[-tenth:].mean() - e_rk[:tenth].mean()),
+    }
+    for key, value in report.items():
+        print(f"  {key:42s} {value}")
+    if out_dir is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.plot(traj.t, e_del, label="variational (midpoint DEL)")
+        ax.plot(traj.t, e_rk, label="explicit RK4 (Pinocchio ABA)")
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("energy error E(t) - E(0) (J)")
+        ax.set_title(f"two-finger hand under gravity, dt = {dt * 1e3:g} ms")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "integrator_energy.png", dpi=120)
+        plt.close(fig)
+        (out / "integrator_benchmark.json").write_text(json.dumps(report, indent=2))
+        print(f"wrote {out / 'integrator_energy.png'} and {out / 'integrator_benchmark.json'}")
+    return report

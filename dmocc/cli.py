@@ -57,6 +57,51 @@ def _generate_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solve(args: argparse.Namespace) -> int:
+    from dmocc.scenario import load
+    from dmocc.solution import GraspSolution
+
+    try:
+        scenario = load(args.scenario)
+        if args.hand:
+            scenario = scenario.with_hand(args.hand)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    print(f"building the optimal control problem of {scenario.name} ...", file=sys.stderr, flush=True)
+    problem = scenario.problem()
+    print(f"built in {problem.build_time:.1f} s: {problem.problem_size()}", file=sys.stderr)
+    guess = GraspSolution.load(args.guess) if args.guess else None
+    print(f"solving {args.objective} with {args.solver} ...", file=sys.stderr, flush=True)
+    solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, verbose=not args.quiet)
+    solution.info["quality"] = problem.quality_at_closure(solution)
+    out = solution.save(args.out)
+    print(solution.summary())
+    print(f"wrote {out}")
+    if not solution.success:
+        worst = solution.worst_violation()
+        print(f"dmocc: solve failed ({solution.status}); worst constraint group {worst.get('group')!r} "
+              f"violated by {worst.get('amount', 0):.2e} at {worst.get('label')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from dmocc.study import run_study
+
+    try:
+        tables = run_study(args.scenario, args.out, solver=args.solver, verbose=args.verbose)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    failed = [j for j, s in tables["status"].items() if not s["success"]]
+    print((Path(args.out) / "study.md").read_text())
+    if failed:
+        print(f"dmocc: objectives {failed} failed to solve", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from dmocc import bench
 
@@ -89,6 +134,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("params", nargs="?", help="hand parameter file (.toml)")
     p.add_argument("-o", "--output", help="URDF file to write (default: standard output)")
     p.set_defaults(func=_generate_urdf)
+
+    from dmocc.scenario import available
+
+    p = sub.add_parser("solve", help="solve one grasp scenario for one objective",
+                       description="Solve the hybrid two-phase grasping OCP of a scenario (bundled: "
+                                   f"{', '.join(available())}; or a scenario .toml) for objective J0-J4 and write "
+                                   "the solution directory (metadata.json + arrays.npz). Exits 1 if the solve fails "
+                                   "(the failed result and its per-group violations are still written).")
+    p.add_argument("scenario", help="scenario name or .toml file")
+    p.add_argument("--objective", default="J0", choices=["J0", "J1", "J2", "J3", "J4"],
+                   help="J0 unity (feasibility), J1 contact centroid, J2 torque rate, J3 normal forces, J4 comfort")
+    p.add_argument("--out", required=True, help="solution directory to write")
+    p.add_argument("--guess", help="a solution directory to start from (default: the scenario's kinematic guess)")
+    p.add_argument("--hand", help="override the scenario's hand (bundled name or URDF path)")
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"], help="NLP solver (default ipopt)")
+    p.add_argument("--quiet", action="store_true", help="do not print the solver's iterations")
+    p.set_defaults(func=_solve)
+
+    p = sub.add_parser("study", help="solve J0..J4 for a scenario and write the thesis' tables and figures",
+                       description="J0 for feasibility, then J1-J4 warm-started from it; writes each solution, "
+                                   "study.md and CSV tables (objective cross table, phase durations, Q1/Q2) and "
+                                   "the chapter 5 figures.")
+    p.add_argument("scenario", help="scenario name or .toml file")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"])
+    p.add_argument("--verbose", action="store_true", help="print the solver's iterations")
+    p.set_defaults(func=_study)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures",
                        description="Benchmarks print speed and accuracy figures (never pass/fail). "

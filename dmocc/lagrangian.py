@@ -51,9 +51,10 @@ class DiscreteMechanics:
         discrete Lagrangian (eq. 4.15) and its gradients.
     P(q)
         the null-space matrix of the system.
-    del_residual(q_prev, q, q_next, tau_prev, tau, dt)
+    del_residual(q_prev, q, q_next, tau_prev, tau, dt_prev, dt)
         the reduced DEL residual (eq. 4.31 for the hand; eq. 4.32 with zero
-        torques for an object).
+        torques for an object); ``dt_prev`` and ``dt`` are the steps of the
+        intervals before and after node ``n`` (they differ at a phase switch).
     initial_momentum_residual(q0, q1, nu0, tau0, dt)
         ``P(q0)^T [M P(q0) nu0 + D1 Ld(q0, q1) + f-_0]``: zero when the first
         step starts with the generalised velocity ``nu0``.
@@ -63,7 +64,7 @@ class DiscreteMechanics:
     momentum(q_prev, q, tau_prev, dt)
         redundant momentum ``p+ = D2 Ld(q_prev, q) + f+`` (right Legendre
         transform; its projection on the tangent space is the physical momentum).
-    del_residual_increments(dq_prev, q, dq_next, tau_prev, tau, dt),
+    del_residual_increments(dq_prev, q, dq_next, tau_prev, tau, dt_prev, dt),
     initial_momentum_residual_increments(q0, dq1, nu0, tau0, dt),
     momentum_increments(dq_prev, q, tau_prev, dt)
         the same with ``q_prev = q - dq_prev`` and ``q_next = q + dq_next``
@@ -93,6 +94,7 @@ def _build(n: int, nu: int, M: np.ndarray, V: ca.Function, P: ca.Function, Bt: c
     _check_split(force_split)
     q0, q1, q2 = ca.SX.sym("q0", n), ca.SX.sym("q1", n), ca.SX.sym("q2", n)
     dt = ca.SX.sym("dt")
+    dt_prev = ca.SX.sym("dt_prev")
     ntau = nu if Bt is not None else 0
     tau_a, tau_b = ca.SX.sym("tau_prev", ntau), ca.SX.sym("tau", ntau)
     nu0 = ca.SX.sym("nu", nu)
@@ -106,21 +108,21 @@ def _build(n: int, nu: int, M: np.ndarray, V: ca.Function, P: ca.Function, Bt: c
     D1Ld = ca.Function("D1Ld", [q0, q1, dt], [d1], ["q0", "q1", "dt"], ["D1Ld"])
     D2Ld = ca.Function("D2Ld", [q0, q1, dt], [d2], ["q0", "q1", "dt"], ["D2Ld"])
 
-    def f_minus(q, tau):  # force at the left node of an interval
+    def f_minus(q, tau, h=dt):  # force at the left node of an interval of length h
         if Bt is None:
             return ca.DM.zeros(n)
-        scale = dt / 2 if force_split == "symmetric" else dt
+        scale = h / 2 if force_split == "symmetric" else h
         return scale * (Bt(q) @ tau)
 
-    def f_plus(q, tau):  # force at the right node of an interval
+    def f_plus(q, tau, h=dt):  # force at the right node of an interval of length h
         if Bt is None or force_split == "left":
             return ca.DM.zeros(n)
-        return dt / 2 * (Bt(q) @ tau)
+        return h / 2 * (Bt(q) @ tau)
 
     p1 = P(q1)
-    r = p1.T @ (D2Ld(q0, q1, dt) + D1Ld(q1, q2, dt) + f_plus(q1, tau_a) + f_minus(q1, tau_b))
-    del_residual = ca.Function("del_residual", [q0, q1, q2, tau_a, tau_b, dt], [r],
-                               ["q_prev", "q", "q_next", "tau_prev", "tau", "dt"], ["r"])
+    r = p1.T @ (D2Ld(q0, q1, dt_prev) + D1Ld(q1, q2, dt) + f_plus(q1, tau_a, dt_prev) + f_minus(q1, tau_b))
+    del_residual = ca.Function("del_residual", [q0, q1, q2, tau_a, tau_b, dt_prev, dt], [r],
+                               ["q_prev", "q", "q_next", "tau_prev", "tau", "dt_prev", "dt"], ["r"])
     p0 = P(q0)
     r0 = p0.T @ (Mdm @ (p0 @ nu0) + D1Ld(q0, q1, dt) + f_minus(q0, tau_b))
     initial = ca.Function("initial_momentum_residual", [q0, q1, nu0, tau_b, dt], [r0],
@@ -134,16 +136,17 @@ def _build(n: int, nu: int, M: np.ndarray, V: ca.Function, P: ca.Function, Bt: c
     # D1 Ld(q, q + dq) = -M dq/dt - dt/2 grad V(q + dq/2).
     qs, dqa, dqb = ca.SX.sym("q", n), ca.SX.sym("dq_prev", n), ca.SX.sym("dq_next", n)
     grad_v = ca.Function("grad_V", [qs], [ca.gradient(V(qs), qs)])
-    d2_inc = Mdm @ dqa / dt - dt / 2 * grad_v(qs - dqa / 2)
+    d2_inc = Mdm @ dqa / dt_prev - dt_prev / 2 * grad_v(qs - dqa / 2)
     d1_inc = -(Mdm @ dqb) / dt - dt / 2 * grad_v(qs + dqb / 2)
     ps = P(qs)
-    r_inc = ps.T @ (d2_inc + d1_inc + f_plus(qs, tau_a) + f_minus(qs, tau_b))
-    del_inc = ca.Function("del_residual_increments", [dqa, qs, dqb, tau_a, tau_b, dt], [r_inc],
-                          ["dq_prev", "q", "dq_next", "tau_prev", "tau", "dt"], ["r"])
+    r_inc = ps.T @ (d2_inc + d1_inc + f_plus(qs, tau_a, dt_prev) + f_minus(qs, tau_b))
+    del_inc = ca.Function("del_residual_increments", [dqa, qs, dqb, tau_a, tau_b, dt_prev, dt], [r_inc],
+                          ["dq_prev", "q", "dq_next", "tau_prev", "tau", "dt_prev", "dt"], ["r"])
     r0_inc = ps.T @ (Mdm @ (ps @ nu0) + d1_inc + f_minus(qs, tau_b))
     initial_inc = ca.Function("initial_momentum_residual_increments", [qs, dqb, nu0, tau_b, dt], [r0_inc],
                               ["q0", "dq1", "nu0", "tau0", "dt"], ["r"])
-    mom_inc = ca.Function("momentum_increments", [dqa, qs, tau_a, dt], [d2_inc + f_plus(qs, tau_a)],
+    mom_inc = ca.Function("momentum_increments", [dqa, qs, tau_a, dt_prev],
+                          [ca.substitute(d2_inc + f_plus(qs, tau_a, dt_prev), dt, dt_prev)],
                           ["dq_prev", "q", "tau_prev", "dt"], ["p"])
     return DiscreteMechanics(n, nu, M, force_split, Ld, D1Ld, D2Ld, P, del_residual, initial, final, mom,
                              del_inc, initial_inc, mom_inc)

@@ -118,7 +118,7 @@ class _Stepper:
         dq_next = model.Fd_increment(u, q)
         h = ca.DM(dt)
         parts_x = [u]
-        r_reg = [self.hand.del_residual_increments(dq_prev, q, dq_next, tau_prev, tau, h)]
+        r_reg = [self.hand.del_residual_increments(dq_prev, q, dq_next, tau_prev, tau, h, h)]
         r_ini = [self.hand.initial_momentum_residual_increments(q, dq_next, nu0, tau, h)]
         dqo_prev, qo, dqo = ca.SX.sym("dqo_prev", 12), ca.SX.sym("qo", 12), ca.SX.sym("dqo", 12)
         nuo0 = ca.SX.sym("nuo0", 6)
@@ -127,7 +127,7 @@ class _Stepper:
         if self.has_obj:
             self.objm = object_mechanics(obj, model.gravity if gravity is None else gravity)
             parts_x.append(dqo)
-            r_reg.append(self.objm.del_residual_increments(dqo_prev, qo, dqo, none, none, h))
+            r_reg.append(self.objm.del_residual_increments(dqo_prev, qo, dqo, none, none, h, h))
             r_ini.append(self.objm.initial_momentum_residual_increments(qo, dqo, nuo0, none, h))
             r_reg.append(internal_constraints(qo + dqo))
             r_ini.append(internal_constraints(qo + dqo))

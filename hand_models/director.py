@@ -82,6 +82,58 @@ class _Frames:
         return _frame(q, self.index[name])
 
 
+def configuration_function(pin_model, bodies) -> ca.Function:
+    """``Phi(theta)``: director configuration of a Pinocchio configuration, by forward
+    kinematics with Pinocchio's joint placements and axes (revolute and prismatic joints;
+    a free root takes ``theta = (position, quaternion xyzw)`` as Pinocchio does). Equal to
+    ``HandModel.director_q`` and, on the manifold, to ``Fd(theta - theta_ref, q_ref)``, but a
+    smaller expression, which is what an optimiser differentiates twice."""
+    import pinocchio as pin
+
+    theta = ca.SX.sym("theta", pin_model.nq)
+    data = pin_model.createData()
+    pin.forwardKinematics(pin_model, data, pin.neutral(pin_model))
+    rot, pos = {0: ca.DM.eye(3)}, {0: ca.DM.zeros(3)}
+    for j in range(1, pin_model.njoints):
+        parent, placement, jm = pin_model.parents[j], pin_model.jointPlacements[j], pin_model.joints[j]
+        r = rot[parent] @ ca.DM(placement.rotation)
+        p = pos[parent] + rot[parent] @ ca.DM(placement.translation)
+        name = jm.shortname()
+        if name == "JointModelFreeFlyer":
+            x, quat = theta[jm.idx_q:jm.idx_q + 3], theta[jm.idx_q + 3:jm.idx_q + 7]
+            p = p + r @ x
+            r = r @ _quaternion_matrix(quat)
+        else:
+            s = np.asarray(data.joints[j].S).reshape(6, -1)[:, 0]
+            if name.startswith(("JointModelRUB", "JointModelRevoluteUnbounded")):
+                axis = s[3:] / np.linalg.norm(s[3:])
+                c, sn = theta[jm.idx_q], theta[jm.idx_q + 1]
+                k = skew(ca.DM(axis))
+                r = r @ (ca.DM.eye(3) + sn * k + (1 - c) * (k @ k))
+            elif np.linalg.norm(s[3:]) > 0:
+                axis = s[3:] / np.linalg.norm(s[3:])
+                k = skew(ca.DM(axis))
+                a = theta[jm.idx_q]
+                r = r @ (ca.DM.eye(3) + ca.sin(a) * k + 2 * ca.sin(a / 2) ** 2 * (k @ k))
+            else:
+                p = p + r @ (ca.DM(s[:3] / np.linalg.norm(s[:3])) * theta[jm.idx_q])
+        rot[j], pos[j] = r, p
+    out = []
+    for b in bodies:
+        r = rot[b.pin_joint]
+        d = r @ ca.DM(b.principal_axes)
+        out += [pos[b.pin_joint] + r @ ca.DM(b.com), d[:, 0], d[:, 1], d[:, 2]]
+    return ca.Function("Phi", [theta], [ca.vertcat(*out)], ["theta"], ["q"])
+
+
+def _quaternion_matrix(quat):
+    x, y, z, w = quat[0], quat[1], quat[2], quat[3]
+    return ca.vertcat(
+        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+        ca.horzcat(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+        ca.horzcat(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+
+
 def build_functions(bodies, joints, q0: np.ndarray, ground: str, gravity: np.ndarray) -> dict[str, ca.Function]:
     nb = len(bodies)
     nq = 12 * nb

@@ -343,6 +343,7 @@ def _build(model: pin.Model, geometry: pin.GeometryModel, path: Path) -> HandMod
     if not bodies:
         raise HandModelError(f"{path}: the URDF has no moving body")
     functions = director.build_functions(bodies, joints, q0, ground, np.asarray(model.gravity.linear))
+    functions["Phi"] = director.configuration_function(model, bodies)
     m = 6 * len(bodies) + sum(jt.n_constraints for jt in joints)
     masses = np.concatenate([np.repeat([b.mass, *b.euler], 3) for b in bodies])
     return HandModel(

@@ -107,6 +107,8 @@ class HandModel:
         V: gravity potential energy ``V(q)`` (J).
         joint_angles: ``joint_angles(q)``, Cardan angles (eq. 4.36) of each
             non-free joint, 3 per joint, relative to the reference posture.
+        Phi: ``q = Phi(theta)``, the director configuration of a Pinocchio
+            configuration as a CasADi function (forward kinematics).
     """
 
     name: str
@@ -130,6 +132,7 @@ class HandModel:
     G: ca.Function
     V: ca.Function
     joint_angles: ca.Function
+    Phi: ca.Function
 
     @property
     def nb(self) -> int:

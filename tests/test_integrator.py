@@ -155,13 +155,13 @@ def test_del_residual_is_the_derivative_of_the_discrete_action(models, rng):
     def action(qmid):
         return float(mech.Ld(q0, qmid, dt)) + float(mech.Ld(qmid, q2, dt))
 
-    residual = np.asarray(mech.del_residual(q0, q1, q2, np.zeros(model.nu), np.zeros(model.nu), dt)).ravel()
+    residual = np.asarray(mech.del_residual(q0, q1, q2, np.zeros(model.nu), np.zeros(model.nu), dt, dt)).ravel()
     h = 1e-6
     fd = np.array([(action(np.asarray(model.Fd(h * e, q1)).ravel()) - action(np.asarray(model.Fd(-h * e, q1)).ravel()))
                    / (2 * h) for e in np.eye(model.nu)])
     np.testing.assert_allclose(residual, fd, rtol=1e-6, atol=1e-9 * np.max(np.abs(fd)))
     inc = np.asarray(mech.del_residual_increments(q1 - q0, q1, q2 - q1, np.zeros(model.nu), np.zeros(model.nu),
-                                                  dt)).ravel()
+                                                  dt, dt)).ravel()
     np.testing.assert_allclose(inc, residual, rtol=1e-9, atol=1e-14)
     # and D1 Ld, D2 Ld against finite differences in the redundant coordinates
     d1 = np.asarray(mech.D1Ld(q0, q1, dt)).ravel()
@@ -178,8 +178,8 @@ def test_torques_enter_as_discrete_forces(models, rng):
     tau_a, tau_b = rng.standard_normal(model.nu), rng.standard_normal(model.nu)
     for split, expected in (("symmetric", 1e-3 / 2 * (tau_a + tau_b)), ("left", 1e-3 * tau_b)):
         mech = hand_mechanics(model, split)
-        free = np.asarray(mech.del_residual(q, q, q, np.zeros(model.nu), np.zeros(model.nu), 1e-3)).ravel()
-        forced = np.asarray(mech.del_residual(q, q, q, tau_a, tau_b, 1e-3)).ravel()
+        free = np.asarray(mech.del_residual(q, q, q, np.zeros(model.nu), np.zeros(model.nu), 1e-3, 1e-3)).ravel()
+        forced = np.asarray(mech.del_residual(q, q, q, tau_a, tau_b, 1e-3, 1e-3)).ravel()
         np.testing.assert_allclose(forced - free, expected, atol=1e-15)
     with pytest.raises(ValueError, match="force_split"):
         hand_mechanics(model, "midpoint")

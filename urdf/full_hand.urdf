@@ -20,16 +20,16 @@
   </link>
   <link name="thumb_metacarpal">
     <inertial>
-      <origin xyz="1.53012045505e-18 7.72406152566e-19 0.01793144" rpy="0 0 0"/>
+      <origin xyz="-7.98064084051e-19 -7.3629876707e-19 0.01793144" rpy="0 0 0"/>
       <mass value="0.0197314726"/>
       <inertia ixx="4.25822829e-06" ixy="0" ixz="0" iyy="4.25822829e-06" iyz="0" izz="1.19375409e-06"/>
     </inertial>
     <visual>
-      <origin xyz="1.53012045505e-18 7.72406152566e-19 0.01793144" rpy="0 -0 0"/>
+      <origin xyz="-7.98064084051e-19 -7.3629876707e-19 0.01793144" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.011" length="0.047188"/></geometry>
     </visual>
     <collision>
-      <origin xyz="1.53012045505e-18 7.72406152566e-19 0.01793144" rpy="0 -0 0"/>
+      <origin xyz="-7.98064084051e-19 -7.3629876707e-19 0.01793144" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.011" length="0.047188"/></geometry>
     </collision>
   </link>
@@ -54,16 +54,16 @@
   </link>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="2.13355679298e-18 -3.6060811615e-19 0.0185368" rpy="0 0 0"/>
+      <origin xyz="-1.00904235663e-18 -7.07000041808e-20 0.0185368" rpy="0 0 0"/>
       <mass value="0.00926413136"/>
       <inertia ixx="8.90188542e-07" ixy="0" ixz="0" iyy="8.90188542e-07" iyz="0" izz="4.18043928e-07"/>
     </inertial>
     <visual>
-      <origin xyz="2.13355679298e-18 -3.6060811615e-19 0.0185368" rpy="0 -0 0"/>
+      <origin xyz="-1.00904235663e-18 -7.07000041808e-20 0.0185368" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.0095" length="0.029704"/></geometry>
     </visual>
     <collision>
-      <origin xyz="2.13355679298e-18 -3.6060811615e-19 0.0185368" rpy="0 -0 0"/>
+      <origin xyz="-1.00904235663e-18 -7.07000041808e-20 0.0185368" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.0095" length="0.029704"/></geometry>
     </collision>
   </link>
@@ -273,42 +273,42 @@
   <joint name="thumb_cmc_flexion" type="revolute">
     <parent link="palm"/>
     <child link="thumb_metacarpal_thumb_cmc_flexion_link"/>
-    <origin xyz="0.01666 -0.012 0.013724" rpy="-0.372004411008 0.76659546764 -1.39684464731"/>
-    <axis xyz="0.979120131961 -0.203282481264 3.89528729419e-17"/>
+    <origin xyz="0.01666 -0.012 0.013724" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
+    <axis xyz="0.979120131961 -0.203282481264 8.2610492818e-18"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <child link="thumb_metacarpal"/>
-    <origin xyz="-0.000154073034401 -0.000742100395647 0.0106125300871" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
-    <axis xyz="8.48482063759e-17 0.99756405026 0.0697564737441"/>
+    <origin xyz="-0.000154073034401 -0.000742100395647 0.0106125300871" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <axis xyz="3.81189013391e-18 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
     <child link="thumb_proximal_thumb_mcp_flexion_link"/>
-    <origin xyz="-4.6181447198e-20 -1.11666421555e-18 0.03680664" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
-    <axis xyz="0.981627183448 2.95190624685e-17 -0.190808995377"/>
+    <origin xyz="-2.40829553593e-18 5.28673432306e-18 0.03680664" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <axis xyz="0.981627183448 8.48936074491e-18 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
     <child link="thumb_proximal"/>
-    <origin xyz="0.000353797140977 -0.000353116932479 0.00182012850245" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
+    <origin xyz="0.000353797140977 -0.000353116932479 0.00182012850245" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
     <child link="thumb_distal"/>
-    <origin xyz="-0.000353797140977 0.000353116932479 0.0360618714975" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
-    <axis xyz="0.992546151641 3.09235067056e-17 0.121869343405"/>
+    <origin xyz="-0.000353797140977 0.000353116932479 0.0360618714975" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <axis xyz="0.992546151641 9.57951204797e-18 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
     <child link="thumb_tip"/>
-    <origin xyz="1.14581939649e-17 -2.56426813113e-19 0.0333888" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
+    <origin xyz="3.52869813414e-19 4.64593174762e-18 0.0333888" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
   </joint>
   <joint name="index_mcp_flexion" type="revolute">
     <parent link="palm"/>

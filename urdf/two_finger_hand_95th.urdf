@@ -39,16 +39,16 @@
   </link>
   <link name="thumb_metacarpal">
     <inertial>
-      <origin xyz="2.58600155753e-18 -2.14069851232e-18 0.01950521" rpy="0 0 0"/>
+      <origin xyz="-3.5685166274e-18 5.74540930785e-19 0.01950521" rpy="0 0 0"/>
       <mass value="0.0214632242"/>
       <inertia ixx="5.36172369e-06" ixy="0" ixz="0" iyy="5.36172369e-06" iyz="0" izz="1.29852506e-06"/>
     </inertial>
     <visual>
-      <origin xyz="2.58600155753e-18 -2.14069851232e-18 0.01950521" rpy="0 -0 0"/>
+      <origin xyz="-3.5685166274e-18 5.74540930785e-19 0.01950521" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.011" length="0.0513295"/></geometry>
     </visual>
     <collision>
-      <origin xyz="2.58600155753e-18 -2.14069851232e-18 0.01950521" rpy="0 -0 0"/>
+      <origin xyz="-3.5685166274e-18 5.74540930785e-19 0.01950521" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.011" length="0.0513295"/></geometry>
     </collision>
   </link>
@@ -73,16 +73,16 @@
   </link>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="1.1527074309e-17 2.44732856033e-18 0.0201637" rpy="0 0 0"/>
+      <origin xyz="-1.05814716734e-18 -9.33593321014e-18 0.0201637" rpy="0 0 0"/>
       <mass value="0.0100772067"/>
       <inertia ixx="1.10408457e-06" ixy="0" ixz="0" iyy="1.10408457e-06" iyz="0" izz="4.54733953e-07"/>
     </inertial>
     <visual>
-      <origin xyz="1.1527074309e-17 2.44732856033e-18 0.0201637" rpy="0 -0 0"/>
+      <origin xyz="-1.05814716734e-18 -9.33593321014e-18 0.0201637" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.0095" length="0.032311"/></geometry>
     </visual>
     <collision>
-      <origin xyz="1.1527074309e-17 2.44732856033e-18 0.0201637" rpy="0 -0 0"/>
+      <origin xyz="-1.05814716734e-18 -9.33593321014e-18 0.0201637" rpy="0 -0 0"/>
       <geometry><cylinder radius="0.0095" length="0.032311"/></geometry>
     </collision>
   </link>
@@ -168,42 +168,42 @@
   <joint name="thumb_cmc_flexion" type="revolute">
     <parent link="palm"/>
     <child link="thumb_metacarpal_thumb_cmc_flexion_link"/>
-    <origin xyz="0.0182672 -0.012 0.0149285" rpy="-0.372004411008 0.76659546764 -1.39684464731"/>
-    <axis xyz="0.979120131961 -0.203282481264 3.89528729419e-17"/>
+    <origin xyz="0.0182672 -0.012 0.0149285" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
+    <axis xyz="0.979120131961 -0.203282481264 8.2610492818e-18"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <child link="thumb_metacarpal"/>
-    <origin xyz="-0.000167595401782 -0.000807231547392 0.0115439489511" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
-    <axis xyz="8.48482063759e-17 0.99756405026 0.0697564737441"/>
+    <origin xyz="-0.000167595401782 -0.000807231547392 0.0115439489511" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <axis xyz="3.81189013391e-18 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
     <child link="thumb_proximal_thumb_mcp_flexion_link"/>
-    <origin xyz="2.32246608383e-18 -7.32298506486e-19 0.04003701" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
-    <axis xyz="0.981627183448 2.95190624685e-17 -0.190808995377"/>
+    <origin xyz="-3.6264161947e-18 -1.3558959192e-18 0.04003701" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <axis xyz="0.981627183448 8.48936074491e-18 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
     <child link="thumb_proximal"/>
-    <origin xyz="0.000384848485796 -0.000384108578149 0.00197987382314" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
+    <origin xyz="0.000384848485796 -0.000384108578149 0.00197987382314" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
     <child link="thumb_distal"/>
-    <origin xyz="-0.000384848485796 0.000384108578149 0.0392268761769" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
-    <axis xyz="0.992546151641 3.09235067056e-17 0.121869343405"/>
+    <origin xyz="-0.000384848485796 0.000384108578149 0.0392268761769" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <axis xyz="0.992546151641 9.57951204797e-18 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
     <child link="thumb_tip"/>
-    <origin xyz="1.76872850199e-17 -1.99273399371e-18 0.0363192" rpy="-6.34781616733e-17 -9.07067389201e-17 8.31301347536e-18"/>
+    <origin xyz="-3.37342713806e-19 -4.82678456011e-18 0.0363192" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
   </joint>
   <joint name="index_mcp_flexion" type="revolute">
     <parent link="palm"/>

@@ -1,0 +1,644 @@
+"""The hybrid two-phase grasping optimal control problem (thesis 4.4, fig. 4.2).
+
+Time grid: nodes ``0..N`` with ``N = N_k + N_m``; reaching intervals ``0..N_k-1`` of
+length ``T_k / N_k`` and manipulation intervals of length ``T_m / N_m``; the
+contacts close at node ``k = N_k``. Unknowns:
+
+=========  ===============  ===================================================
+name       shape            meaning
+=========  ===============  ===================================================
+theta      (N+1, nu)        joint angles (the hand configuration is
+                            ``q_n = Fd(theta_n - theta_ref, q_ref)``, exact, so
+                            increments ``u_n+1 = theta_n+1 - theta_n``)
+tau        (N, nu)          joint torques, one per interval (N m)
+T          (2,)             phase durations ``T_k, T_m`` (s)
+q_obj      (N_m, 12)        object configurations at nodes ``k+1..N``
+                            (nodes ``0..k`` are fixed by eq. 4.43)
+lam        (N_m+1, n_lam)   contact multipliers at nodes ``k..N``
+rho        (n_c, 3)         contact points on the digits
+rho_obj    (n_c, 3)         contact points on the object (eq. 3.18 holds through
+                            the closure constraint at node ``k``)
+o_obj      (n_c, 3)         soft contacts only: the object-fixed tangent of eq. 3.19
+=========  ===============  ===================================================
+
+Lifting the joint angles (instead of eliminating the configurations by the
+recursion ``q_n+1 = Fd(u_n+1, q_n)``) keeps the KKT system sparse; the DEL
+residuals are the thesis' equations unchanged, divided by the time step so that
+they are forces (N, N m) and a tolerance of 1e-8 means something physical.
+
+The objectives J0-J4 (eq. 4.46-4.50) are all in the program, weighted by
+parameters, so one built solver serves every objective of a study.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from dmocc.lagrangian import hand_mechanics, internal_constraints, object_mechanics, rigid_body_null_space
+from dmocc.program import MathematicalProgram
+from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
+from hand_models import load_hand
+from hand_models.loading import BUNDLED
+
+OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
+_CONE_EPS = 1e-5  # N: smoothing of the friction cones (a force far below any contact force of interest)
+OBJECTIVE_NAMES = {
+    "J0": "unity (feasibility), eq. 4.46",
+    "J1": "grasp contact polygon centroid, eq. 4.47 (m^2)",
+    "J2": "rate of change of control torques, eq. 4.48 (N^2 m^2 s^-1)",
+    "J3": "normal contact forces, eq. 4.49 (N^2)",
+    "J4": "comfortable joint flexion, eq. 4.50 (-)",
+}
+
+
+def _hand_source(scenario: Scenario) -> str:
+    if scenario.hand in BUNDLED or scenario.hand.startswith("allegro"):
+        return scenario.hand
+    path = Path(scenario.hand)
+    if not path.is_absolute() and scenario.source:
+        path = Path(scenario.source).parent / path
+    return str(path)
+
+
+class GraspProblem:
+    """The optimal control problem of a scenario, built once (see the module docstring).
+
+    ``solve(objective, initial_guess)`` returns a :class:`dmocc.solution.GraspSolution`;
+    the problem is not changed by solving.
+    """
+
+    def __init__(self, scenario: Scenario, *, symbolic: str = "SX"):
+        t0 = time.perf_counter()
+        self.symbolic = symbolic
+        self.scenario = sc = scenario
+        self.model = model = load_hand(_hand_source(sc))
+        self.obj = object_from_spec(sc.object)
+        self.nk, self.nm = sc.nodes_reaching, sc.nodes_manipulation
+        self.N = self.nk + self.nm
+        self.nc = len(sc.contacts)
+        self.rows = 3 if sc.contact_model == "hard" else 4
+        self.n_lam = self.rows * self.nc
+        for c in sc.contacts:
+            body = model.body(c.body)
+            if body.cylinder is None:
+                raise ValueError(f"scenario {sc.name}: contact body {c.body!r} has no cylinder surface")
+        self.joint_names = [model.pin_model.names[j] for j in range(1, model.pin_model.njoints)
+                            if model.pin_model.joints[j].nv == 1]
+        if len(self.joint_names) != model.nu or model.floating_base:
+            raise ValueError(f"scenario {sc.name}: the grasping OCP needs a fixed-base hand with one-DoF joints")
+        self.lower = model.pin_model.lowerPositionLimit.copy()
+        self.upper = model.pin_model.upperPositionLimit.copy()
+        self.arm = np.array([n.startswith(("forearm", "wrist")) for n in self.joint_names])
+        self.forearm = np.array([n.startswith("forearm") for n in self.joint_names])
+        self.q_ref = model.director_q(model.theta_ref)
+        self.hand_mech = hand_mechanics(model)
+        self.obj_mech = object_mechanics(self.obj, model.gravity)
+        self.faces = [c.face or _default_face(self.obj) for c in sc.contacts]
+        self.obj_rotation = orientation_from_spec(sc.object)
+        self.closure = self._closure_posture()
+        self.q_obj_start = self.obj.director_q(self.closure["object_position"], self.obj_rotation)
+        self.theta_start = self._start_posture()
+        self._build()
+        self.build_time = time.perf_counter() - t0
+        self.solver_build_time: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ helpers
+    def joint_index(self, name: str) -> int:
+        return self.joint_names.index(name)
+
+    def _phi(self, theta):
+        """Director configuration of joint angles (SX or numbers)."""
+        return self.model.Phi(theta)
+
+    def _digit(self, q, c: int, rho):
+        """World contact point and digit normal (eq. 4.38) of contact ``c``."""
+        body = self.model.body(self.scenario.contacts[c].body)
+        qb = q[12 * body.index:12 * body.index + 12]
+        x = qb[0:3] + rho[0] * qb[3:6] + rho[1] * qb[6:9] + rho[2] * qb[9:12]
+        n = (rho[0] * qb[3:6] + rho[1] * qb[6:9]) / body.cylinder[0]
+        return x, n, qb
+
+    def _coupled_pairs(self) -> list[tuple[int, int]]:
+        """(PIP, DIP) joint index pairs of the fingers (eq. 4.44)."""
+        pairs = []
+        for name in self.joint_names:
+            if name.endswith("_pip") and not name.startswith("thumb"):
+                dip = name[:-4] + "_dip"
+                if dip in self.joint_names:
+                    pairs.append((self.joint_index(name), self.joint_index(dip)))
+        return pairs
+
+    def _contact_rows(self, q, qo, rho, rho_o, o_obj):
+        """Contact constraints g_C (eq. 3.15 / 3.19) of all contacts."""
+        rows = []
+        for c in range(self.nc):
+            x, _, qb = self._digit(q, c, rho[c, :].T)
+            rows.append(x - self.obj.point(qo, rho_o[c, :].T))
+            if self.rows == 4:
+                o = o_obj[c, 0] * qo[3:6] + o_obj[c, 1] * qo[6:9] + o_obj[c, 2] * qo[9:12]
+                rows.append(ca.dot(qb[9:12], o))
+        return ca.vertcat(*rows)
+
+    # ------------------------------------------------------------------ closure posture
+    def _closure_posture(self) -> dict:
+        """A kinematic grasp posture: joint angles, contact points (and the object position
+        when the scenario says ``position = "auto"``) satisfying the closure constraints,
+        with the finger joints as comfortable as possible (a small NLP)."""
+        sc, model, obj = self.scenario, self.model, self.obj
+        prog = MathematicalProgram("closure posture")
+        span = self.upper - self.lower
+        mid = (self.upper + self.lower) / 2
+        ref = mid.copy()
+        for name, deg in sc.task.get("arm_posture", {}).items():
+            ref[self.joint_index(name)] = np.radians(deg)
+        theta = prog.new_variables("theta", (model.nu,), self.lower + 0.02 * span, self.upper - 0.02 * span, ref)
+        auto = isinstance(sc.object.get("position"), str)
+        pos = prog.new_variables("position", (3,), -1.0, 1.0, 0.0) if auto else ca.DM(sc.object["position"])
+        rho, rho_o = self._contact_point_variables(prog)
+        q = self._phi(theta)
+        qo = ca.vertcat(pos, ca.vec(ca.DM(self.obj_rotation)))
+        self._closure_constraints(prog, q, qo, rho, rho_o, theta)
+        weights = np.where(self.arm, 0.3, 1.0)
+        prog.add_cost(0.5 * ca.sumsqr(weights * (theta - ref) / span), "comfort")
+        if auto:
+            # a first guess for the object: between the contact areas of the reference posture
+            q_mid = np.asarray(self._phi(ca.DM(ref))).ravel()
+            centre = np.mean([np.asarray(self._digit(q_mid, c, np.zeros(3))[0]).ravel() for c in range(self.nc)],
+                             axis=0)
+            prog.set_initial_guess(pos, centre)
+        result = prog.solve(options={"tol": 1e-10})
+        if not result.success:
+            raise RuntimeError(f"scenario {sc.name}: no kinematic closure posture found ({result.status}); "
+                               f"worst constraint: {result.violations()[0]}")
+        return {"theta": result.value("theta"),
+                "object_position": result.value("position") if auto else np.asarray(sc.object["position"], float),
+                "rho": result.value("rho"), "rho_obj": result.value("rho_obj")}
+
+    def _contact_point_variables(self, prog):
+        lo = np.array([c.rho_lower for c in self.scenario.contacts])
+        hi = np.array([c.rho_upper for c in self.scenario.contacts])
+        guess = np.zeros((self.nc, 3))
+        for c, spec in enumerate(self.scenario.contacts):
+            r = self.model.body(spec.body).cylinder[0]
+            centre = (lo[c] + hi[c]) / 2
+            radial = centre[:2] if np.linalg.norm(centre[:2]) > 1e-9 else np.array([0.0, -1.0])
+            guess[c, :2] = r * radial / np.linalg.norm(radial)
+            guess[c, 2] = centre[2]
+        rho = prog.new_variables("rho", (self.nc, 3), lo, hi, guess)
+        rho_o = prog.new_variables("rho_obj", (self.nc, 3), -1.0, 1.0, 0.0)
+        return rho, rho_o
+
+    def _closure_constraints(self, prog, q, qo, rho, rho_o, theta):
+        """Constraints at the closure node: contact points coincide and lie on both
+        surfaces (3.9-3.11, 3.31-3.36), normal and tangential angles (4.39, 4.40),
+        contact height (4.41), finger coupling (4.44)."""
+        sc, obj = self.scenario, self.obj
+        task = sc.task
+        normals = []
+        for c in range(self.nc):
+            x, n, _ = self._digit(q, c, rho[c, :].T)
+            r = self.model.body(sc.contacts[c].body).cylinder[0]
+            prog.add_constraint(rho[c, 0] ** 2 + rho[c, 1] ** 2 - r**2, group="digit surface", label=f"contact {c}")
+            prog.add_constraint(x - obj.point(qo, rho_o[c, :].T), group="contact closure", label=f"contact {c}")
+            prog.add_constraint(obj.surface_constraint(rho_o[c, :].T, self.faces[c]), group="object surface",
+                                label=f"contact {c}")
+            prog.add_constraint(obj.surface_limits(rho_o[c, :].T, self.faces[c]), -np.inf, 0.0,
+                                group="object surface limits", label=f"contact {c}")
+            n_obj = obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])[:, 0]
+            if "tangential_angle" in task:
+                prog.add_constraint(ca.dot(n, n_obj) - np.cos(np.radians(task["tangential_angle"])), -np.inf, 0.0,
+                                    group="tangential angle", label=f"contact {c}")
+            normals.append(n)
+        if "normal_angle" in task:
+            thumbs = [c for c, s in enumerate(sc.contacts) if s.role == "thumb"]
+            fingers = [c for c, s in enumerate(sc.contacts) if s.role != "thumb"]
+            for t in thumbs:
+                for f in fingers:
+                    prog.add_constraint(ca.dot(normals[t], normals[f]) - np.cos(np.radians(task["normal_angle"])),
+                                        -np.inf, 0.0, group="normal angle", label=f"contacts {t}-{f}")
+        if "contact_height" in task and self.scenario.object["shape"] == "cylinder":
+            for i in range(self.nc):
+                for j in range(i + 1, self.nc):
+                    prog.add_constraint((rho_o[i, 2] - rho_o[j, 2]) ** 2 - task["contact_height"] ** 2, -np.inf, 0.0,
+                                        group="contact height", label=f"contacts {i}-{j}")
+        for pip, dip in self._coupled_pairs():
+            prog.add_constraint(theta[dip] - 2.0 / 3.0 * theta[pip], group="finger coupling", label="closure")
+
+    def _start_posture(self) -> np.ndarray:
+        """The initial posture: the closure posture with the digits opened to the
+        scenario's ``[start]`` angles (default: extended, 0 deg, within the limits)."""
+        theta = self.closure["theta"].copy()
+        for i, name in enumerate(self.joint_names):
+            if not self.arm[i]:
+                theta[i] = np.clip(0.0, self.lower[i], self.upper[i])
+        for name, deg in self.scenario.start.items():
+            theta[self.joint_index(name)] = np.radians(deg)
+        for pip, dip in self._coupled_pairs():
+            theta[dip] = 2.0 / 3.0 * theta[pip]
+        return theta
+
+    # ------------------------------------------------------------------ the program
+    def _node_functions(self) -> dict[str, ca.Function]:
+        """The per-node residuals as SX functions, built once and called at every node
+        (their derivatives are generated once, too)."""
+        model, obj, nu, nc = self.model, self.obj, self.model.nu, self.nc
+        th = ca.SX.sym("theta", nu)
+        q_p, q, q_n = ca.SX.sym("q_prev", model.nq), ca.SX.sym("q", model.nq), ca.SX.sym("q_next", model.nq)
+        tau_p, tau = ca.SX.sym("tau_prev", nu), ca.SX.sym("tau", nu)
+        h_p, h = ca.SX.sym("dt_prev"), ca.SX.sym("dt")
+        w = ca.SX.sym("impulse_weight")
+        lam = ca.SX.sym("lam", self.n_lam)
+        rho, rho_o = ca.SX.sym("rho", nc, 3), ca.SX.sym("rho_obj", nc, 3)
+        o_obj = ca.SX.sym("o_obj", nc, 3) if self.rows == 4 else ca.SX(nc, 0)
+        qo_p, qo, qo_n = ca.SX.sym("qo_prev", 12), ca.SX.sym("qo", 12), ca.SX.sym("qo_next", 12)
+        om = self.obj_mech
+        q_th = model.Phi(th)
+        phi = ca.Function("phi", [th], [q_th, ca.jacobian(q_th, th)])
+        P = ca.SX.sym("P", model.nq, nu)
+        none = ca.SX(0, 1)
+        g = self._contact_rows(q, qo, rho, rho_o, o_obj)
+        gq, go = ca.jacobian(g, q), ca.jacobian(g, qo)
+        hand_force = P.T @ (gq.T @ lam)
+        obj_force = rigid_body_null_space(qo).T @ (go.T @ lam)
+        h_avg = (h_p + h) / 2
+        # The reduced DEL residual (eq. 4.31) with P = dPhi/dtheta; the midpoint discrete
+        # Lagrangian's gradients are written out (constant M, gravity potential linear in q),
+        # and P^T Bt = I turns the discrete forces (eq. 4.30, symmetric split) into torques.
+        M = ca.DM(model.M)
+        grad_v = ca.DM(self._potential_gradient())
+        d2 = M @ (q - q_p) / h_p - h_p / 2 * grad_v  # D2 Ld(q_prev, q)
+        d1 = -(M @ (q_n - q)) / h - h / 2 * grad_v  # D1 Ld(q, q_next)
+        del_free = P.T @ (d2 + d1) + h_p / 2 * tau_p + h / 2 * tau
+        initial = P.T @ (-(M @ (q_n - q)) / h - h / 2 * grad_v) + h / 2 * tau  # p_0 = 0 (rest)
+        final = P.T @ (M @ (q - q_p) / h - h / 2 * grad_v) + h / 2 * tau_p  # p_N = 0 (rest)
+        f = {
+            "phi": phi,
+            "del_free": ca.Function("del_free", [q_p, q, q_n, P, tau_p, tau, h_p, h], [del_free / h_avg]),
+            "del_contact": ca.Function("del_contact",
+                                       [q_p, q, q_n, P, tau_p, tau, h_p, h, lam, rho, rho_o, o_obj, qo, w],
+                                       [(del_free - w * hand_force) / h_avg]),
+            "initial": ca.Function("initial", [q, q_n, P, tau, h], [initial / h]),
+            "final": ca.Function("final", [q_p, q, P, tau_p, h, lam, rho, rho_o, o_obj, qo],
+                                 [(final - h / 2 * hand_force) / h]),
+            "obj_del": ca.Function("obj_del", [qo_p, qo, qo_n, h, q, lam, rho, rho_o, o_obj],
+                                   [(om.del_residual(qo_p, qo, qo_n, none, none, h, h) - h * obj_force) / h]),
+            "obj_initial": ca.Function("obj_initial", [qo, qo_n, h, q, lam, rho, rho_o, o_obj],
+                                       [(om.initial_momentum_residual(qo, qo_n, ca.DM.zeros(6), none, h)
+                                         - h / 2 * obj_force) / h]),
+            "obj_final": ca.Function("obj_final", [qo_p, qo, h, q, lam, rho, rho_o, o_obj],
+                                     [(om.final_momentum_residual(qo_p, qo, ca.DM.zeros(6), none, h)
+                                       - h / 2 * obj_force) / h]),
+            "contact": ca.Function("contact", [q, qo, rho, rho_o, o_obj], [g]),
+            "contact_jacobians": ca.Function("contact_jacobians", [q, qo, rho, rho_o, o_obj], [gq, go]),
+        }
+        fn, cone, tors = [], [], []
+        mu = self.scenario.friction
+        for c in range(nc):
+            lc = lam[self.rows * c:self.rows * c + self.rows]
+            force = lc[0:3]
+            n_obj = obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])[:, 0]
+            n_norm2 = ca.sumsqr(n_obj)  # 1 on the surface; kept exact off it during iterations
+            fnc = ca.dot(n_obj, force) / ca.sqrt(n_norm2)
+            ft2 = ca.sumsqr(ca.cross(n_obj, force)) / n_norm2
+            fn.append(fnc)
+            # Coulomb cone (eq. 3.17) in second-order-cone form, smoothed by a tiny force EPS so
+            # that it stays differentiable (and LICQ holds) at the apex: mu (-f_n) >= |f_t|.
+            cone.append(mu * (-fnc) - ca.sqrt(ft2 + _CONE_EPS**2))
+            if self.rows == 4:  # torsional friction (eq. 3.20 as rebuilt): |m_n| <= gamma (-f_n)
+                tors.append(self.scenario.torsional_friction * (-fnc) - ca.sqrt(lc[3] ** 2 + _CONE_EPS**2 * 1e-4))
+        f["forces"] = ca.Function("forces", [qo, lam, rho_o],
+                                  [ca.vertcat(*fn), ca.vertcat(*cone), ca.vertcat(*tors) if tors else ca.SX(0, 1)])
+        gaps, points = [], []
+        q_ini = ca.DM(self.q_obj_start)
+        for c in range(nc):
+            x, _, _ = self._digit(q, c, rho[c, :].T)
+            gaps.append(obj.gap(q_ini, x, self.faces[c]))
+            points.append(x)
+        f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
+        f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])
+        return f
+
+    def _build(self) -> None:
+        sc, model = self.scenario, self.model
+        nk, nm, N, nc, nu = self.nk, self.nm, self.N, self.nc, model.nu
+        k = nk
+        prog = self.program = MathematicalProgram(sc.name, symbolic=self.symbolic)
+        lo_t = np.tile(self.lower, (N + 1, 1))
+        hi_t = np.tile(self.upper, (N + 1, 1))
+        lo_t[0] = hi_t[0] = self.theta_start
+        theta = prog.new_variables("theta", (N + 1, nu), lo_t, hi_t)
+        tmax = np.array([self._torque_bound(n) for n in self.joint_names])
+        tau = prog.new_variables("tau", (N, nu), -np.tile(tmax, (N, 1)), np.tile(tmax, (N, 1)))
+        T = prog.new_variables("T", (2,), sc.duration_bounds[0], sc.duration_bounds[1], sc.duration_initial)
+        qo_lo, qo_hi = np.full((nm, 12), -1.5), np.full((nm, 12), 1.5)
+        lo_final, hi_final = self._final_object_bounds()
+        qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
+        q_obj = prog.new_variables("q_obj", (nm, 12), qo_lo, qo_hi)
+        lam = prog.new_variables("lam", (nm + 1, self.n_lam), -50.0, 50.0)
+        rho, rho_o = self._contact_point_variables(prog)
+        o_obj = (prog.new_variables("o_obj", (nc, 3), -1.5, 1.5) if self.rows == 4
+                 else (ca.MX(nc, 0) if self.symbolic == "MX" else ca.SX(nc, 0)))
+        weights = prog.new_parameters("weights", (5,), [1.0, 0, 0, 0, 0])
+        self.vars = {"theta": theta, "tau": tau, "T": T, "q_obj": q_obj, "lam": lam, "rho": rho, "rho_obj": rho_o}
+        if self.rows == 4:
+            self.vars["o_obj"] = o_obj
+        self.weights = weights
+        F = self.functions = self._node_functions()
+
+        dtk, dtm = T[0] / nk, T[1] / nm
+
+        def dt(n):  # interval n: between nodes n and n+1
+            return dtk if n < k else dtm
+
+        def th(n):
+            return theta[n, :].T
+
+        # q_n = Phi(theta_n) and the null-space matrix P_n = dPhi/dtheta, once per node
+        qs, Ps = zip(*[F["phi"](th(n)) for n in range(N + 1)])
+
+        def tq(n):
+            return tau[n, :].T
+
+        q_ini = ca.DM(self.q_obj_start)
+
+        def qo(n):
+            return q_ini if n <= k else q_obj[n - k - 1, :].T
+
+        def lm(n):
+            return lam[n - k, :].T
+
+        # --- hand: initial momentum, DEL at every node, final momentum (rest to rest)
+        prog.add_constraint(F["initial"](qs[0], qs[1], Ps[0], tq(0), dt(0)), group="initial momentum hand", label="node 0")
+        for n in range(1, N):
+            if n < k:
+                r = F["del_free"](qs[n - 1], qs[n], qs[n + 1], Ps[n], tq(n - 1), tq(n), dt(n - 1), dt(n))
+            else:
+                # trapezoidal rule for the contact impulse: half a step at the closure node
+                weight = dtm / 2 if n == k else dtm
+                r = F["del_contact"](qs[n - 1], qs[n], qs[n + 1], Ps[n], tq(n - 1), tq(n), dt(n - 1), dt(n), lm(n),
+                                     rho, rho_o, o_obj, qo(n), weight)
+            prog.add_constraint(r, group="DEL hand", label=f"node {n}")
+        prog.add_constraint(F["final"](qs[N - 1], qs[N], Ps[N], tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
+                            group="final momentum hand", label=f"node {N}")
+
+        # --- object: fixed until closure (eq. 4.43) and at rest there; from the closure node on
+        # it moves under gravity and the contact forces only (its discrete Legendre transform at
+        # node k starts from zero momentum, so the support cannot launch it)
+        prog.add_constraint(F["obj_initial"](qo(k), qo(k + 1), dtm, qs[k], lm(k), rho, rho_o, o_obj),
+                            group="DEL object", label=f"node {k}")
+        for n in range(k + 1, N):
+            prog.add_constraint(F["obj_del"](qo(n - 1), qo(n), qo(n + 1), dtm, qs[n], lm(n), rho, rho_o, o_obj),
+                                group="DEL object", label=f"node {n}")
+        prog.add_constraint(F["obj_final"](qo(N - 1), qo(N), dtm, qs[N], lm(N), rho, rho_o, o_obj),
+                            group="final momentum object", label=f"node {N}")
+        for n in range(k + 1, N + 1):
+            prog.add_constraint(internal_constraints(qo(n)), group="object internal", label=f"node {n}")
+
+        # --- contacts: closed from node k on; forces push and stay in the friction cones
+        self._closure_constraints(prog, qs[k], q_ini, rho, rho_o, th(k))
+        normal_forces = []
+        for n in range(k, N + 1):
+            if n > k:
+                prog.add_constraint(F["contact"](qs[n], qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
+            fn, cone, tors = F["forces"](qo(n), lm(n), rho_o)
+            normal_forces.append(fn)
+            prog.add_constraint(fn, -np.inf, 0.0, group="normal force", label=f"node {n}")
+            prog.add_constraint(cone, 0.0, np.inf, group="friction cone", label=f"node {n}")
+            if self.rows == 4:
+                prog.add_constraint(tors, 0.0, np.inf, group="torsional friction", label=f"node {n}")
+        if self.rows == 4:
+            q_k = qs[k]
+            for c in range(nc):
+                _, _, qb = self._digit(q_k, c, rho[c, :].T)
+                n_obj = self.obj.contact_frame(q_ini, rho_o[c, :].T, self.faces[c])[:, 0]
+                o_world = ca.DM(self.obj_rotation) @ o_obj[c, :].T
+                prog.add_constraint(o_world - ca.cross(qb[9:12], n_obj), group="soft contact frame",
+                                    label=f"contact {c}")
+
+        # --- reaching: no penetration of the contact points (gap >= 0), finger coupling
+        for n in range(1, k):
+            prog.add_constraint(F["gap"](qs[n], rho), 0.0, np.inf, group="gap", label=f"node {n}")
+        for n in range(0, k):
+            for pip, dip in self._coupled_pairs():
+                prog.add_constraint(theta[n, dip] - 2.0 / 3.0 * theta[n, pip], group="finger coupling",
+                                    label=f"node {n}")
+        self._task_constraints(prog, qo(N))
+
+        # --- objectives J1..J4 (eq. 4.47-4.50), weighted by parameters
+        j1 = 0.5 * ca.sumsqr(F["centroid"](qs[k], rho) - q_ini[0:3])
+        sel = np.where(~self.forearm)[0].tolist()
+        j2 = 0
+        for n in range(N - 1):
+            h = (dt(n) + dt(n + 1)) / 2
+            j2 += 0.5 * ca.sumsqr(tau[n + 1, sel] - tau[n, sel]) / h
+        j3 = 0.5 * ca.sumsqr(ca.vertcat(*normal_forces))
+        fingers = np.where(~self.arm)[0].tolist()
+        mid = (self.upper + self.lower) / 2
+        span = self.upper - self.lower
+        j4 = 0.5 * ca.sumsqr((theta[k, fingers].T - mid[fingers]) / span[fingers])
+        prog.add_cost(weights[0], "J0")
+        for i, (name, expr) in enumerate((("J1", j1), ("J2", j2), ("J3", j3), ("J4", j4))):
+            prog.add_cost(weights[i + 1] * expr, name)
+        x_all = prog._syms(prog._vars)
+        self.objective_function = ca.Function("objectives", [x_all], [ca.vertcat(j1, j2, j3, j4)])
+
+    def _potential_gradient(self) -> np.ndarray:
+        """Gradient of the gravity potential in director coordinates (constant)."""
+        grad = np.zeros(self.model.nq)
+        for b in self.model.bodies:
+            grad[12 * b.index:12 * b.index + 3] = -b.mass * self.model.gravity
+        return grad
+
+    def _torque_bound(self, joint: str) -> float:
+        tb = self.scenario.torque_bounds
+        for prefix in ("forearm", "wrist", "thumb"):
+            if joint.startswith(prefix):
+                return float(tb[prefix])
+        return float(tb["fingers"])
+
+    def _final_object_bounds(self):
+        """Bounds on the final object configuration (position rows 0-2) from the task."""
+        task = self.scenario.task
+        start = self.q_obj_start[:3]
+        lo, hi = [-1.5] * 3, [1.5] * 3
+        if "lift" in task:
+            lo[2] = start[2] + float(task["lift"])
+        if "move" in task:
+            target = start + np.asarray(task["move"], float)
+            tol = float(task.get("move_tolerance", 0.005))
+            lo, hi = list(target - tol), list(target + tol)
+        return lo, hi
+
+    def _task_constraints(self, prog, qo_final) -> None:
+        """Object manipulation constraints (eq. 4.42/4.45): a final turn of the object."""
+        task = self.scenario.task
+        if "turn" in task:
+            axis = np.asarray(task["turn_axis"], float)
+            axis /= np.linalg.norm(axis)
+            angle = np.radians(task["turn"])
+            from hand_models.rotations import rotation_about
+
+            target = rotation_about(axis, angle) @ self.obj_rotation
+            k = int(task.get("turn_director", 1)) - 1
+            d_final = qo_final[3 + 3 * k:6 + 3 * k]
+            prog.add_constraint(ca.dot(d_final, ca.DM(target[:, k])) - np.cos(np.radians(task.get("turn_tolerance", 5))),
+                                0.0, np.inf, group="object manipulation", label="final turn")
+
+    # ------------------------------------------------------------------ initial guess
+    def default_initial_guess(self) -> dict[str, np.ndarray]:
+        """A kinematic guess: reaching interpolates the joint angles from the start
+        posture to the closure posture; during manipulation the forearm turns about the
+        elbow to achieve the task while the object moves rigidly with the palm; torques
+        are the static gravity torques, contact forces share the object's weight and
+        squeeze it along the contact normals."""
+        model, N, k, nm = self.model, self.N, self.nk, self.nm
+        th_g = self.closure["theta"]
+        theta = np.empty((N + 1, model.nu))
+        for n in range(k + 1):
+            s = 0.5 - 0.5 * np.cos(np.pi * n / k)
+            theta[n] = self.theta_start + s * (th_g - self.theta_start)
+        arm_motion = self._manipulation_arm_motion()
+        for j, n in enumerate(range(k + 1, N + 1)):
+            s = 0.5 - 0.5 * np.cos(np.pi * (j + 1) / nm)
+            theta[n] = th_g + s * arm_motion
+        theta = np.clip(theta, self.lower, self.upper)
+        data = model.pin_model.createData()
+        palm = model.body("palm").pin_joint if any(b.link == "palm" for b in model.bodies) else model.bodies[0].pin_joint
+        pin.forwardKinematics(model.pin_model, data, th_g)
+        ref_pose = data.oMi[palm].copy()
+        obj_pose0 = pin.SE3(self.obj_rotation, self.q_obj_start[:3])
+        q_obj = np.empty((nm, 12))
+        for j, n in enumerate(range(k + 1, N + 1)):
+            pin.forwardKinematics(model.pin_model, data, theta[n])
+            pose = data.oMi[palm] * ref_pose.inverse() * obj_pose0
+            q_obj[j] = self.obj.director_q(pose.translation, pose.rotation)
+        tau = np.array([pin.computeGeneralizedGravity(model.pin_model, data, theta[n]) for n in range(N)])
+        tmax = np.array([self._torque_bound(n) for n in self.joint_names])
+        tau = np.clip(tau, -0.9 * tmax, 0.9 * tmax)
+        lam = np.zeros((nm + 1, self.n_lam))
+        weight = -self.obj.mass * model.gravity / self.nc
+        squeeze = 2.0 * np.linalg.norm(weight) / max(self.scenario.friction, 0.1)
+        for j in range(nm + 1):
+            qo = self.q_obj_start if j == 0 else q_obj[j - 1]
+            for c in range(self.nc):
+                n_obj = self.obj.contact_frame(qo, self.closure["rho_obj"][c], self.faces[c])[:, 0]
+                lam[j, self.rows * c:self.rows * c + 3] = weight - squeeze * n_obj
+        guess = {"theta": theta, "tau": tau, "T": np.full(2, self.scenario.duration_initial), "q_obj": q_obj,
+                 "lam": lam, "rho": self.closure["rho"], "rho_obj": self.closure["rho_obj"]}
+        if self.rows == 4:
+            q = model.director_q(th_g)
+            o = np.zeros((self.nc, 3))
+            for c in range(self.nc):
+                _, _, qb = self._digit(q, c, self.closure["rho"][c])
+                n_obj = self.obj.contact_frame(self.q_obj_start, self.closure["rho_obj"][c], self.faces[c])[:, 0]
+                o[c] = self.obj_rotation.T @ np.cross(np.asarray(qb[9:12]).ravel(), n_obj)
+            guess["o_obj"] = o
+        return guess
+
+    def _manipulation_arm_motion(self) -> np.ndarray:
+        """Joint-angle change of the arm that performs the task with a rigid grasp
+        (least squares on the palm's motion; the forearm and wrist joints only)."""
+        task = self.scenario.task
+        target = np.zeros(3)
+        if "lift" in task:
+            target[2] = 1.2 * float(task["lift"])
+        if "move" in task:
+            target = np.asarray(task["move"], float)
+        model = self.model
+        data = model.pin_model.createData()
+        th = self.closure["theta"]
+        pin.computeJointJacobians(model.pin_model, data, th)
+        pin.forwardKinematics(model.pin_model, data, th)
+        frame = model.body("palm").pin_joint
+        jac = pin.getJointJacobian(model.pin_model, data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        obj_offset = self.q_obj_start[:3] - data.oMi[frame].translation
+        lin = jac[:3] + _skew(obj_offset).T @ jac[3:]  # velocity of the object centre riding on the palm
+        lin = lin[:, self.arm]
+        step = np.zeros(model.nu)
+        step[self.arm] = np.linalg.lstsq(lin, target, rcond=None)[0]
+        if "turn" in task:
+            axis = np.asarray(task["turn_axis"], float)
+            axis /= np.linalg.norm(axis)
+            ang = jac[3:][:, self.arm]
+            step[self.arm] += np.linalg.lstsq(ang, np.radians(task["turn"]) * axis, rcond=None)[0]
+        return step
+
+    # ------------------------------------------------------------------ solving
+    def solve(self, objective: str = "J0", initial_guess=None, solver: str = "ipopt",
+              options: dict | None = None, verbose: bool = False):
+        """Solve for ``objective`` (J0-J4 or a weight vector over J0..J4) from the default
+        initial guess or a previous :class:`GraspSolution`."""
+        from dmocc.solution import GraspSolution
+
+        w = _objective_weights(objective)
+        self.program.set_parameter(self.weights, w)
+        if initial_guess is None:
+            values = self.default_initial_guess()
+        elif isinstance(initial_guess, dict):
+            values = initial_guess
+        else:
+            values = initial_guess.variables
+        x0 = self.program.pack(values)
+        key = (solver, verbose)
+        if key not in self.solver_build_time:
+            self.solver_build_time[key] = self.program.prepare(solver, options, verbose)
+        result = self.program.solve(solver=solver, options=options, initial_guess=x0, verbose=verbose)
+        return GraspSolution.from_result(self, objective, result)
+
+    def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
+        """J1..J4 (unweighted) at a flat variable vector."""
+        vals = np.asarray(self.objective_function(x)).ravel()
+        return {"J0": 1.0, **{f"J{i + 1}": float(v) for i, v in enumerate(vals)}}
+
+    def quality_at_closure(self, solution) -> dict[str, float]:
+        """Grasp isotropy Q1 and uniformity of transformation Q2 (eq. 3.29-3.30) of a
+        solution at the closure node, from the grasp matrix and hand Jacobian of its
+        contact constraints (eq. 3.27-3.28)."""
+        from quality import grasp_matrix, hand_jacobian, isotropy_index, uniformity_index
+
+        v = solution.variables
+        theta_k = v["theta"][self.nk]
+        q_k, p_k = (np.asarray(a) for a in self.functions["phi"](theta_k))
+        o_obj = v.get("o_obj", np.zeros((self.nc, 0)))
+        gq, go = (np.asarray(a) for a in self.functions["contact_jacobians"](
+            q_k, self.q_obj_start, v["rho"], v["rho_obj"], o_obj))
+        G = grasp_matrix(go, np.asarray(rigid_body_null_space(ca.DM(self.q_obj_start))))
+        H = hand_jacobian(gq, p_k)
+        return {"Q1": isotropy_index(G), "Q2": uniformity_index(H)}
+
+    def problem_size(self) -> dict:
+        """Variables, equality and inequality constraints (as in thesis table 5.1)."""
+        lbg = np.concatenate(self.program._lbg)
+        ubg = np.concatenate(self.program._ubg)
+        eq = int(np.sum(lbg == ubg))
+        return {"variables": self.program.num_vars, "equalities": eq,
+                "inequalities": int(self.program.num_constraints - eq), "N_k": self.nk, "N_m": self.nm,
+                "n_c": self.nc}
+
+
+def _skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _default_face(obj) -> str:
+    from hand_models.objects import Box, Cylinder
+
+    return "right" if isinstance(obj, Box) else ("side" if isinstance(obj, Cylinder) else "surface")
+
+
+def _objective_weights(objective) -> np.ndarray:
+    if isinstance(objective, str):
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES} or a weight vector, not {objective!r}")
+        w = np.zeros(5)
+        w[OBJECTIVES.index(objective)] = 1.0
+        return w
+    w = np.asarray(objective, float)
+    if w.shape != (5,):
+        raise ValueError("a weighted objective needs 5 weights (J0..J4)")
+    return w

@@ -1,0 +1,82 @@
+"""Figures of grasp solutions (thesis chapter 5), written as PNG and SVG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+COLORS = {"J0": "0.4", "J1": "tab:blue", "J2": "tab:orange", "J3": "tab:green", "J4": "tab:red"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> list[Path]:
+    fig.tight_layout()
+    out = [path.with_suffix(".png"), path.with_suffix(".svg")]
+    for p in out:
+        fig.savefig(p, dpi=120)
+    return out
+
+
+def study_figures(solutions: dict, problem, out: Path) -> list[Path]:
+    """Torques (fig. 5.4), contact forces (fig. 5.5) and contact point locations (fig. 5.3)."""
+    plt = _plt()
+    written = []
+    names = problem.joint_names
+    picks = [n for n in names if n.startswith("thumb_cmc")][:2] + \
+            [n for n in names if "_mcp" in n and not n.startswith("thumb")][:2]
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6), sharex=False)
+    for ax, joint in zip(axes.flat, picks):
+        j = names.index(joint)
+        for obj, sol in solutions.items():
+            t = sol.derived["t"]
+            tau = sol.variables["tau"][:, j]
+            ax.step(t[:-1], tau, where="post", color=COLORS[obj], label=f"X{obj[1]}")
+        ax.set_title(joint)
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("torque (N m)")
+    axes.flat[0].legend(title="solution")
+    written += _save(fig, out / "torques")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, problem.nc, figsize=(4.5 * problem.nc, 3.8), squeeze=False)
+    for c, ax in enumerate(axes.flat):
+        for obj, sol in solutions.items():
+            t = sol.derived["t_contact"]
+            f = np.linalg.norm(sol.derived["contact_force"][:, c], axis=1)
+            ax.plot(t, f, color=COLORS[obj], marker=".", label=f"X{obj[1]}")
+        ax.set_title(f"contact {c}: {problem.scenario.contacts[c].body}")
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("contact force |f| (N)")
+        ax.set_yscale("symlog", linthresh=1e-3)
+    axes.flat[0].legend(title="solution")
+    written += _save(fig, out / "contact_forces")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    for obj, sol in solutions.items():
+        rho, rho_o = sol.variables["rho"], sol.variables["rho_obj"]
+        for c in range(problem.nc):
+            ang = np.degrees(np.arctan2(rho[c, 1], rho[c, 0]))
+            axes[0].scatter(rho[c, 2] * 1e3, ang, color=COLORS[obj], marker="os^v"[c % 4],
+                            label=f"X{obj[1]}" if c == 0 else None)
+            axes[1].scatter(rho_o[c, 2] * 1e3, np.degrees(np.arctan2(rho_o[c, 1], rho_o[c, 0])),
+                            color=COLORS[obj], marker="os^v"[c % 4])
+    axes[0].set_xlabel("position along the digit axis rho_3 (mm)")
+    axes[0].set_ylabel("angle around the digit (deg)")
+    axes[0].set_title("contact points on the digits (marker = contact)")
+    axes[1].set_xlabel("object coordinate rho_3 (mm)")
+    axes[1].set_ylabel("angle atan2(rho_2, rho_1) (deg)")
+    axes[1].set_title("contact points on the object")
+    axes[0].legend(title="solution")
+    written += _save(fig, out / "contact_points")
+    plt.close(fig)
+    return written

@@ -1,0 +1,352 @@
+"""A small Drake-style mathematical program on CasADi.
+
+    prog = MathematicalProgram()
+    x = prog.new_variables("x", (3,), lb=-1, ub=1)
+    w = prog.new_parameters("w", (1,), value=1.0)
+    prog.add_constraint(x[0] + x[1], lb=0, ub=0, group="balance")
+    prog.add_cost(w * ca.sumsqr(x - 0.5), name="tracking")
+    prog.set_initial_guess(x, [0.1, 0.2, 0.3])
+    result = prog.solve(solver="ipopt")
+    result.success, result.value(x), result.cost, result.violations()
+
+Variables and parameters are CasADi ``SX`` matrices of the requested shape
+(time-first, e.g. ``(N, nu)``), so expressions compose as usual. The whole
+problem is one SX graph: exact sparse first and second derivatives.
+Constraints belong to named groups and carry a label (e.g. the time node), so
+a result reports the largest violation per group and where it occurs.
+Parameters can be changed between solves (``set_parameter``) without
+rebuilding the solver, which is how a study switches objectives.
+
+Solvers: ``"ipopt"`` (bundled with CasADi, MUMPS) and ``"sqp"`` (CasADi's
+``sqpmethod`` with ProxQP, the open counterpart of fmincon's SQP).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+
+@dataclass
+class _Block:
+    name: str
+    sym: ca.SX
+    offset: int
+    size: int
+    lb: np.ndarray
+    ub: np.ndarray
+    x0: np.ndarray
+
+
+@dataclass
+class _Constraint:
+    group: str
+    label: str
+    offset: int
+    size: int
+
+
+@dataclass(frozen=True)
+class Violation:
+    """Largest violation of a constraint group: ``amount``, the ``label`` of the worst
+    constraint (e.g. "node 12") and the row within it."""
+
+    group: str
+    amount: float
+    label: str
+    row: int
+    count: int
+
+    def __str__(self) -> str:
+        return f"{self.group}: {self.amount:.3e} at {self.label} (row {self.row}; {self.count} constraints)"
+
+
+@dataclass(eq=False)
+class MathematicalProgramResult:
+    """What a solve returns; the program itself is not changed by solving."""
+
+    success: bool
+    status: str
+    solver: str
+    cost: float
+    iterations: int
+    solve_time: float
+    x: np.ndarray
+    lam_g: np.ndarray
+    values: dict[str, np.ndarray]
+    cost_terms: dict[str, float]
+    group_violations: list[Violation] = field(default_factory=list)
+
+    def value(self, var) -> np.ndarray:
+        """The solution of a variable (by its SX object or its name), in its shape."""
+        name = var if isinstance(var, str) else getattr(var, "_dmocc_name", None)
+        if name is None or name not in self.values:
+            raise KeyError(f"unknown variable {var!r}; variables: {sorted(self.values)}")
+        return self.values[name]
+
+    def violations(self) -> list[Violation]:
+        """Largest violation per constraint group, worst first."""
+        return sorted(self.group_violations, key=lambda v: -v.amount)
+
+    def max_violation(self) -> float:
+        return max((v.amount for v in self.group_violations), default=0.0)
+
+    def cost_breakdown(self) -> dict[str, float]:
+        return dict(self.cost_terms)
+
+
+class MathematicalProgram:
+    """Variables, parameters, constraints in named groups, and named costs."""
+
+    def __init__(self, name: str = "program", symbolic: str = "SX"):
+        if symbolic not in ("SX", "MX"):
+            raise ValueError("symbolic must be 'SX' (one expression graph) or 'MX' (calls of functions)")
+        self.name = name
+        self._sx = ca.SX if symbolic == "SX" else ca.MX
+        self._vars: list[_Block] = []
+        self._params: list[_Block] = []
+        self._g: list[ca.SX] = []
+        self._lbg: list[np.ndarray] = []
+        self._ubg: list[np.ndarray] = []
+        self._constraints: list[_Constraint] = []
+        self._costs: dict[str, ca.SX] = {}
+        self._nx = self._np = self._ng = 0
+        self._solvers: dict = {}
+
+    # ------------------------------------------------------------------ building
+    def _new(self, kind: list, name: str, shape, lb, ub, value, counter: str) -> ca.SX:
+        if any(b.name == name for b in self._vars + self._params):
+            raise ValueError(f"a variable or parameter named {name!r} exists already")
+        shape = (shape,) if isinstance(shape, int) else tuple(shape)
+        rows, cols = (shape[0], 1) if len(shape) == 1 else shape
+        sym = self._sx.sym(name, rows, cols)
+        size = rows * cols
+        offset = getattr(self, counter)
+        block = _Block(name, sym, offset, size, _broadcast(lb, shape, size), _broadcast(ub, shape, size),
+                       _broadcast(value, shape, size))
+        kind.append(block)
+        setattr(self, counter, offset + size)
+        self._solvers.clear()
+        sym._dmocc_name = name
+        return sym
+
+    def new_variables(self, name: str, shape, lb=-np.inf, ub=np.inf, initial=0.0) -> ca.SX:
+        """Decision variables of ``shape`` (an int or a tuple) with bounds and an initial guess."""
+        return self._new(self._vars, name, shape, lb, ub, initial, "_nx")
+
+    def new_parameters(self, name: str, shape, value=0.0) -> ca.SX:
+        """Parameters: fixed in a solve, changeable between solves without rebuilding."""
+        return self._new(self._params, name, shape, 0, 0, value, "_np")
+
+    def add_constraint(self, expr, lb=0.0, ub=0.0, group: str = "constraints", label: str = "") -> None:
+        """``lb <= expr <= ub`` elementwise, in constraint group ``group``."""
+        expr = ca.vec(self._sx(expr) if not isinstance(expr, (ca.SX, ca.MX)) else expr)
+        size = expr.shape[0]
+        if size == 0:
+            return
+        self._g.append(expr)
+        self._lbg.append(np.broadcast_to(np.asarray(lb, float).reshape(-1) if np.ndim(lb) else lb, (size,)).astype(float))
+        self._ubg.append(np.broadcast_to(np.asarray(ub, float).reshape(-1) if np.ndim(ub) else ub, (size,)).astype(float))
+        self._constraints.append(_Constraint(group, label, self._ng, size))
+        self._ng += size
+        self._solvers.clear()
+
+    def add_cost(self, expr, name: str = "cost") -> None:
+        """Add a scalar cost term; terms with the same name are summed."""
+        expr = self._sx(expr) if not isinstance(expr, (ca.SX, ca.MX)) else expr
+        if expr.numel() != 1:
+            raise ValueError(f"cost {name!r} must be scalar, got shape {expr.shape}")
+        self._costs[name] = self._costs.get(name, 0) + expr
+        self._solvers.clear()
+
+    def _block(self, var, blocks) -> _Block:
+        name = var if isinstance(var, str) else getattr(var, "_dmocc_name", None)
+        for b in blocks:
+            if b.name == name:
+                return b
+        raise KeyError(f"{var!r} is not a variable or parameter of this program")
+
+    def set_initial_guess(self, var, value) -> None:
+        b = self._block(var, self._vars)
+        b.x0 = _broadcast(value, b.sym.shape, b.size)
+
+    def set_bounds(self, var, lb=None, ub=None) -> None:
+        b = self._block(var, self._vars)
+        if lb is not None:
+            b.lb = _broadcast(lb, b.sym.shape, b.size)
+        if ub is not None:
+            b.ub = _broadcast(ub, b.sym.shape, b.size)
+
+    def set_parameter(self, par, value) -> None:
+        b = self._block(par, self._params)
+        b.x0 = _broadcast(value, b.sym.shape, b.size)
+
+    @property
+    def num_vars(self) -> int:
+        return self._nx
+
+    @property
+    def num_constraints(self) -> int:
+        return self._ng
+
+    def group_sizes(self) -> dict[str, int]:
+        sizes: dict[str, int] = {}
+        for c in self._constraints:
+            sizes[c.group] = sizes.get(c.group, 0) + c.size
+        return sizes
+
+    def __str__(self) -> str:
+        lines = [f"MathematicalProgram {self.name!r}: {self._nx} variables, {self._ng} constraints, "
+                 f"{self._np} parameters"]
+        lines += [f"  variable {b.name}: {tuple(b.sym.shape)}" for b in self._vars]
+        lines += [f"  constraints {g}: {n}" for g, n in self.group_sizes().items()]
+        lines += [f"  cost {name}" for name in self._costs]
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ solving
+    def _vec(self, blocks, attr) -> np.ndarray:
+        return np.concatenate([getattr(b, attr) for b in blocks]) if blocks else np.zeros(0)
+
+    def _syms(self, blocks):
+        return ca.vertcat(*[ca.vec(b.sym) for b in blocks]) if blocks else self._sx(0, 1)
+
+    def _functions(self):
+        if "functions" not in self._solvers:
+            x, p = self._syms(self._vars), self._syms(self._params)
+            g = ca.vertcat(*self._g) if self._g else self._sx(0, 1)
+            f = sum(self._costs.values(), self._sx(0))
+            terms = ca.vertcat(*self._costs.values()) if self._costs else self._sx(0, 1)
+            self._solvers["functions"] = (x, p, f, g, ca.Function("terms", [x, p], [terms]),
+                                          ca.Function("g", [x, p], [g]))
+        return self._solvers["functions"]
+
+    def _solver(self, solver: str, options: dict, verbose: bool):
+        key = (solver, repr(sorted(options.items())), verbose)
+        if key not in self._solvers:
+            x, p, f, g, _, _ = self._functions()
+            nlp = {"x": x, "p": p, "f": f, "g": g}
+            if solver == "ipopt":
+                opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False,
+                        "ipopt.sb": "yes", "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-10,
+                        "ipopt.acceptable_tol": 1e-6, "ipopt.acceptable_constr_viol_tol": 1e-9,
+                        "ipopt.acceptable_iter": 10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
+                opts.update({k if k.startswith(("ipopt.", "print_time", "expand")) else f"ipopt.{k}": v
+                             for k, v in options.items()})
+                self._solvers[key] = ca.nlpsol(_fn_name(self.name), "ipopt", nlp, opts)
+            elif solver == "sqp":
+                opts = {"qpsol": "proxqp", "print_time": False, "print_header": verbose,
+                        "print_iteration": verbose, "print_status": verbose, "max_iter": 500,
+                        "tol_pr": 1e-10, "tol_du": 1e-8, "error_on_fail": False,
+                        "qpsol_options": {"error_on_fail": False, "print_problem": False,
+                                          "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000}}}
+                opts.update(options)
+                self._solvers[key] = ca.nlpsol(_fn_name(self.name), "sqpmethod", nlp, opts)
+            else:
+                raise ValueError(f"solver must be 'ipopt' or 'sqp', not {solver!r}")
+        return self._solvers[key]
+
+    def prepare(self, solver: str = "ipopt", options: dict | None = None, verbose: bool = False) -> float:
+        """Build (and cache) the solver with its exact derivatives; returns the seconds it took."""
+        t0 = time.perf_counter()
+        self._solver(solver, dict(options or {}), verbose)
+        return time.perf_counter() - t0
+
+    def solve(self, solver: str = "ipopt", options: dict | None = None, initial_guess: np.ndarray | None = None,
+              verbose: bool = False) -> MathematicalProgramResult:
+        """Solve from the stored initial guess (or the flat vector ``initial_guess``)."""
+        s = self._solver(solver, dict(options or {}), verbose)
+        x0 = self._vec(self._vars, "x0") if initial_guess is None else np.asarray(initial_guess, float)
+        p = self._vec(self._params, "x0")
+        lbx, ubx = self._vec(self._vars, "lb"), self._vec(self._vars, "ub")
+        lbg = np.concatenate(self._lbg) if self._lbg else np.zeros(0)
+        ubg = np.concatenate(self._ubg) if self._ubg else np.zeros(0)
+        if not np.all(np.isfinite(x0)):
+            bad = [b.name for b in self._vars if not np.all(np.isfinite(b.x0))]
+            raise ValueError(f"the initial guess has NaN or inf in {bad}")
+        t0 = time.perf_counter()
+        out = s(x0=np.clip(x0, lbx, ubx), p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        elapsed = time.perf_counter() - t0
+        stats = s.stats()
+        x = np.asarray(out["x"]).ravel()
+        return self.evaluate(x, p, solver=solver, success=bool(stats.get("success", False)),
+                             status=str(stats.get("return_status", "")), iterations=int(stats.get("iter_count", -1)),
+                             solve_time=elapsed, lam_g=np.asarray(out["lam_g"]).ravel())
+
+    def evaluate(self, x: np.ndarray, p: np.ndarray | None = None, *, solver: str = "", success: bool = True,
+                 status: str = "evaluated", iterations: int = 0, solve_time: float = 0.0,
+                 lam_g: np.ndarray | None = None) -> MathematicalProgramResult:
+        """A result for the point ``x`` (used after a solve, or to score a given point)."""
+        _, _, _, _, terms_fn, g_fn = self._functions()
+        p = self._vec(self._params, "x0") if p is None else p
+        x = np.asarray(x, float)
+        g = np.asarray(g_fn(x, p)).ravel()
+        lbg = np.concatenate(self._lbg) if self._lbg else np.zeros(0)
+        ubg = np.concatenate(self._ubg) if self._ubg else np.zeros(0)
+        viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        viol[~np.isfinite(g)] = np.inf
+        lbx, ubx = self._vec(self._vars, "lb"), self._vec(self._vars, "ub")
+        groups: dict[str, Violation] = {}
+        for c in self._constraints:
+            v = viol[c.offset:c.offset + c.size]
+            k = int(np.argmax(v))
+            prev = groups.get(c.group)
+            count = (prev.count if prev else 0) + c.size
+            if prev is None or v[k] > prev.amount:
+                groups[c.group] = Violation(c.group, float(v[k]), c.label, k, count)
+            else:
+                groups[c.group] = Violation(prev.group, prev.amount, prev.label, prev.row, count)
+        for b in self._vars:
+            xb = x[b.offset:b.offset + b.size]
+            v = np.maximum(np.maximum(b.lb - xb, xb - b.ub), 0.0)
+            if b.size:
+                k = int(np.argmax(v))
+                groups[f"bounds {b.name}"] = Violation(f"bounds {b.name}", float(v[k]), b.name, k, b.size)
+        values = {b.name: _reshape(x[b.offset:b.offset + b.size], b.sym.shape) for b in self._vars}
+        terms = np.asarray(terms_fn(x, p)).ravel()
+        cost_terms = {name: float(t) for name, t in zip(self._costs, terms)}
+        return MathematicalProgramResult(success, status, solver, float(sum(cost_terms.values())), iterations,
+                                         solve_time, x, np.zeros(0) if lam_g is None else lam_g, values,
+                                         cost_terms, list(groups.values()))
+
+    def initial_guess_vector(self) -> np.ndarray:
+        return self._vec(self._vars, "x0")
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """A flat vector from values by variable name (missing ones from the stored guess)."""
+        x = self.initial_guess_vector()
+        for b in self._vars:
+            if b.name in values:
+                x[b.offset:b.offset + b.size] = _broadcast(values[b.name], b.sym.shape, b.size)
+        return x
+
+
+def _fn_name(name: str) -> str:
+    """A CasADi-valid function name from a program name."""
+    import re
+
+    cleaned = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9]", "_", name)).strip("_")
+    return cleaned if cleaned[:1].isalpha() else f"prog_{cleaned}"
+
+
+def _broadcast(value, shape, size) -> np.ndarray:
+    arr = np.asarray(value, float)
+    if arr.size == 1:
+        return np.full(size, float(arr.reshape(-1)[0]))
+    rows, cols = (shape[0], 1) if len(shape) == 1 else shape
+    if arr.size != size:
+        raise ValueError(f"value of size {arr.size} does not fit shape {tuple(shape)}")
+    return arr.reshape(rows, cols).ravel(order="F")  # CasADi is column-major
+
+
+def _reshape(flat: np.ndarray, shape) -> np.ndarray:
+    rows, cols = shape
+    out = flat.reshape(cols, rows).T
+    return out[:, 0].copy() if cols == 1 else out.copy()
+
+
+def print_progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)

@@ -1,0 +1,167 @@
+"""Grasp scenarios: one data file per task (thesis chapter 5).
+
+A scenario file (``dmocc/scenarios/*.toml``) holds every number of a grasping
+problem with a one-line reason for each value the thesis does not give: the
+hand model, the object (shape, size, mass, where it is), the contacts (which
+digit, which area of it, which object face), the time grid, bounds, friction,
+the path constraints of thesis 4.4.2 and the task (lift, turn, move).
+``load(name_or_path)`` returns a :class:`Scenario`; ``Scenario.problem()``
+builds the optimal control problem (:class:`dmocc.grasp.GraspProblem`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """A contact: hand body, the allowed area on the digit (director coefficients,
+    ``lower <= rho <= upper``, eq. 3.32) and the object face."""
+
+    body: str
+    rho_lower: tuple[float, float, float]
+    rho_upper: tuple[float, float, float]
+    face: str | None = None
+    role: str = "finger"  # "thumb" or "finger": for the normal-angle constraint (eq. 4.39)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Every parameter of one grasping task. ``source`` is the file it came from."""
+
+    name: str
+    description: str
+    hand: str
+    contact_model: str
+    friction: float
+    torsional_friction: float
+    nodes_reaching: int
+    nodes_manipulation: int
+    duration_bounds: tuple[float, float]
+    duration_initial: float
+    object: dict
+    contacts: tuple[ContactSpec, ...]
+    start: dict
+    task: dict
+    torque_bounds: dict
+    source: str = ""
+    raw: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def digest(self) -> str:
+        """A short hash of the scenario's content (recorded with every result)."""
+        return hashlib.sha256(repr(sorted(_flatten(self.raw))).encode()).hexdigest()[:12]
+
+    def problem(self, **kwargs):
+        """The grasping optimal control problem of this scenario."""
+        from dmocc.grasp import GraspProblem
+
+        return GraspProblem(self, **kwargs)
+
+    def with_hand(self, hand: str) -> "Scenario":
+        """The same task with another hand model (a bundled name or a URDF path)."""
+        raw = dict(self.raw)
+        raw["hand"] = hand
+        return _from_dict(raw, self.source)
+
+
+def _flatten(d, prefix=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for i, item in enumerate(v):
+                yield from _flatten(item, f"{prefix}{k}[{i}].")
+        else:
+            yield f"{prefix}{k}", repr(v)
+
+
+def available() -> list[str]:
+    """Names of the bundled scenarios."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """Load a bundled scenario by name (``tip_pinch_hard``, ...) or a scenario file."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise FileNotFoundError(f"no scenario {str(name_or_path)!r}; bundled scenarios: {available()}")
+    with open(path, "rb") as f:
+        raw = tomllib.load(f)
+    return _from_dict(raw, str(path))
+
+
+def _require(raw: dict, key: str, source: str):
+    if key not in raw:
+        raise ValueError(f"scenario {source}: missing key {key!r}")
+    return raw[key]
+
+
+def _from_dict(raw: dict, source: str) -> Scenario:
+    contacts = []
+    for i, c in enumerate(_require(raw, "contacts", source)):
+        for key in ("body", "rho_lower", "rho_upper"):
+            if key not in c:
+                raise ValueError(f"scenario {source}: contacts[{i}] needs {key!r}")
+        contacts.append(ContactSpec(c["body"], tuple(c["rho_lower"]), tuple(c["rho_upper"]), c.get("face"),
+                                    c.get("role", "thumb" if c["body"].startswith("thumb") else "finger")))
+    model = _require(raw, "contact_model", source)
+    if model not in ("hard", "soft"):
+        raise ValueError(f"scenario {source}: contact_model must be 'hard' or 'soft', not {model!r}")
+    obj = dict(_require(raw, "object", source))
+    if obj.get("shape") not in ("box", "cylinder", "sphere"):
+        raise ValueError(f"scenario {source}: object.shape must be box, cylinder or sphere")
+    friction = float(_require(raw, "friction", source))
+    if friction < 0:
+        raise ValueError(f"scenario {source}: friction must be >= 0")
+    return Scenario(
+        name=raw.get("name", Path(source).stem),
+        description=raw.get("description", ""),
+        hand=_require(raw, "hand", source),
+        contact_model=model,
+        friction=friction,
+        torsional_friction=float(raw.get("torsional_friction", 0.0)),
+        nodes_reaching=int(_require(raw, "nodes_reaching", source)),
+        nodes_manipulation=int(_require(raw, "nodes_manipulation", source)),
+        duration_bounds=tuple(raw.get("duration_bounds", (0.01, 0.5))),
+        duration_initial=float(raw.get("duration_initial", 0.1)),
+        object=obj,
+        contacts=tuple(contacts),
+        start=dict(raw.get("start", {})),
+        task=dict(raw.get("task", {})),
+        torque_bounds=dict(_require(raw, "torque_bounds", source)),
+        source=source,
+        raw=raw,
+    )
+
+
+def object_from_spec(spec: dict):
+    """The :mod:`hand_models.objects` object of a scenario's ``[object]`` table."""
+    from hand_models.objects import Box, Cylinder, Sphere
+
+    shape = spec["shape"]
+    if shape == "box":
+        return Box(tuple(spec["half_extents"]), float(spec["mass"]))
+    if shape == "cylinder":
+        return Cylinder(float(spec["radius"]), float(spec["half_length"]), float(spec["mass"]))
+    return Sphere(float(spec["radius"]), float(spec["mass"]))
+
+
+def orientation_from_spec(spec: dict) -> np.ndarray:
+    """Object orientation (directors as columns) from ``d1`` and ``d3`` in the file."""
+    d3 = np.asarray(spec.get("d3", [0.0, 0.0, 1.0]), float)
+    d1 = np.asarray(spec.get("d1", [1.0, 0.0, 0.0]), float)
+    d3 /= np.linalg.norm(d3)
+    d1 = d1 - (d1 @ d3) * d3
+    d1 /= np.linalg.norm(d1)
+    return np.column_stack([d1, np.cross(d3, d1), d3])

@@ -1,0 +1,158 @@
+"""Solutions of the grasping OCP: a result a user can reopen.
+
+``GraspSolution.save(dir)`` writes ``metadata.json`` (scenario, objective,
+success, solver status, iterations, solve time, objective values J1-J4, phase
+durations, the largest violation per constraint group, versions) and
+``arrays.npz`` (every unknown by name, plus the time grid, director
+configurations and contact forces). ``GraspSolution.load(dir)`` restores it
+for plots, viewers and warm starts. A failed solve is saved the same way, with
+``success = false`` and its violations.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+def _versions() -> dict:
+    import casadi
+    import pinocchio
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "casadi": casadi.__version__,
+            "pinocchio": pinocchio.__version__}
+
+
+@dataclass
+class GraspSolution:
+    """One solve of a grasp scenario. ``variables`` holds the unknowns by name."""
+
+    scenario: str
+    scenario_digest: str
+    objective: str
+    success: bool
+    status: str
+    solver: str
+    iterations: int
+    solve_time: float
+    objectives: dict[str, float]
+    violations: list[dict]
+    variables: dict[str, np.ndarray]
+    derived: dict[str, np.ndarray] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_result(cls, problem, objective, result) -> "GraspSolution":
+        values = {name: np.asarray(v) for name, v in result.values.items()}
+        sol = cls(
+            scenario=problem.scenario.name,
+            scenario_digest=problem.scenario.digest,
+            objective=objective if isinstance(objective, str) else "weighted",
+            success=bool(result.success),
+            status=result.status,
+            solver=result.solver,
+            iterations=result.iterations,
+            solve_time=result.solve_time,
+            objectives=problem.evaluate_objectives(result.x),
+            violations=[{"group": v.group, "amount": v.amount, "label": v.label, "row": v.row, "count": v.count}
+                        for v in result.violations()],
+            variables=values,
+        )
+        sol.derived = derive(problem, values)
+        sol.info = {"hand": problem.scenario.hand, "contact_model": problem.scenario.contact_model,
+                    "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
+                    "contacts": [c.body for c in problem.scenario.contacts],
+                    "joint_names": problem.joint_names, "problem_size": problem.problem_size(),
+                    "build_time": problem.build_time, "versions": _versions()}
+        return sol
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def durations(self) -> tuple[float, float]:
+        """Reaching and manipulation phase durations T_k, T_m (s)."""
+        t = self.variables["T"]
+        return float(t[0]), float(t[1])
+
+    @property
+    def max_violation(self) -> float:
+        return max((v["amount"] for v in self.violations), default=0.0)
+
+    def worst_violation(self) -> dict:
+        return max(self.violations, key=lambda v: v["amount"]) if self.violations else {}
+
+    def summary(self) -> str:
+        tk, tm = self.durations
+        worst = self.worst_violation()
+        lines = [f"{self.scenario} / {self.objective}: {'success' if self.success else 'FAILED'} ({self.status}), "
+                 f"{self.iterations} iterations, {self.solve_time:.2f} s",
+                 f"  T_k = {tk:.4f} s, T_m = {tm:.4f} s; " +
+                 ", ".join(f"{k} = {v:.4g}" for k, v in self.objectives.items() if k != "J0"),
+                 f"  largest violation: {worst.get('group')} {worst.get('amount', 0):.2e} at {worst.get('label')}"]
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ files
+    def save(self, directory: str | Path) -> Path:
+        """Write the solution to ``directory`` (created); returns the path."""
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        meta = {k: getattr(self, k) for k in ("scenario", "scenario_digest", "objective", "success", "status",
+                                              "solver", "iterations", "solve_time", "objectives", "violations",
+                                              "info")}
+        meta["durations"] = list(self.durations)
+        meta["format"] = "dmocc-grasp-solution/1"
+        tmp = out / "metadata.json.tmp"
+        tmp.write_text(json.dumps(meta, indent=2, default=_json_default))
+        arrays = {f"var/{k}": v for k, v in self.variables.items()}
+        arrays.update({f"derived/{k}": v for k, v in self.derived.items()})
+        np.savez_compressed(out / "arrays.npz", **arrays)
+        tmp.replace(out / "metadata.json")
+        return out
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "GraspSolution":
+        path = Path(directory)
+        meta_file = path / "metadata.json"
+        if not meta_file.is_file():
+            raise FileNotFoundError(f"{path} is not a saved grasp solution (no metadata.json)")
+        meta = json.loads(meta_file.read_text())
+        with np.load(path / "arrays.npz") as data:
+            variables = {k[4:]: data[k] for k in data.files if k.startswith("var/")}
+            derived = {k[8:]: data[k] for k in data.files if k.startswith("derived/")}
+        return cls(meta["scenario"], meta["scenario_digest"], meta["objective"], meta["success"], meta["status"],
+                   meta["solver"], meta["iterations"], meta["solve_time"], meta["objectives"], meta["violations"],
+                   variables, derived, meta.get("info", {}))
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def derive(problem, values: dict) -> dict[str, np.ndarray]:
+    """Time grid, director configurations, object trajectory and contact forces."""
+    nk, nm, N = problem.nk, problem.nm, problem.N
+    tk, tm = values["T"]
+    t = np.concatenate([np.linspace(0, tk, nk + 1), tk + np.linspace(0, tm, nm + 1)[1:]])
+    theta = values["theta"]
+    q = np.array([problem.model.director_q(th) for th in theta])
+    q_obj = np.vstack([np.tile(problem.q_obj_start, (nk + 1, 1)), values["q_obj"]])
+    lam = values["lam"]
+    rows = problem.rows
+    forces = np.zeros((nm + 1, problem.nc, 3))
+    normal = np.zeros((nm + 1, problem.nc))
+    for j in range(nm + 1):
+        for c in range(problem.nc):
+            f = lam[j, rows * c:rows * c + 3]
+            n_obj = problem.obj.contact_frame(q_obj[nk + j], values["rho_obj"][c], problem.faces[c])[:, 0]
+            forces[j, c] = f
+            normal[j, c] = f @ n_obj
+    return {"t": t, "q": q, "q_obj": q_obj, "contact_force": forces, "normal_force": normal,
+            "t_contact": t[nk:]}

@@ -1,0 +1,109 @@
+"""Grasp studies (thesis chapter 5): J0 for feasibility, then J1-J4 warm-started from it.
+
+``run_study(scenario, out_dir)`` solves the five objectives of one scenario with
+one built problem, saves each solution (``J0/`` ... ``J4/``), and writes the
+thesis' tables for the grasp -- the cross table ``J_ij = J_i(X_j)`` (tables
+5.2/5.5/5.8/5.11), the phase durations (5.3/5.6/5.9/5.12) and the grasp quality
+Q1, Q2 (5.4/5.7/5.10/5.13) -- as Markdown and CSV, plus the chapter 5 figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+from dmocc.grasp import OBJECTIVE_NAMES, OBJECTIVES
+from dmocc.scenario import Scenario, load
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipopt", verbose: bool = False,
+              figures: bool = True) -> dict:
+    """Solve J0..J4 for ``scenario`` and write solutions, tables and figures to ``out_dir``."""
+    sc = load(scenario) if isinstance(scenario, (str, Path)) else scenario
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    _log(f"[{sc.name}] building the optimal control problem ...")
+    problem = sc.problem()
+    _log(f"[{sc.name}] built in {problem.build_time:.1f} s: {problem.problem_size()}")
+    solutions = {}
+    for objective in OBJECTIVES:
+        guess = None if objective == "J0" else solutions["J0"]
+        _log(f"[{sc.name}] solving {objective} ({OBJECTIVE_NAMES[objective]}) ...")
+        sol = problem.solve(objective, initial_guess=guess, solver=solver, verbose=verbose)
+        sol.info["quality"] = problem.quality_at_closure(sol)
+        sol.save(out / objective)
+        _log("  " + sol.summary().replace("\n", "\n  "))
+        solutions[objective] = sol
+        if objective == "J0" and not sol.success:
+            _log(f"[{sc.name}] J0 (feasibility) failed; the other objectives start from the default guess")
+            solutions["J0"] = sol
+    tables = write_tables(sc, problem, solutions, out)
+    tables["solver_build_time"] = sum(problem.solver_build_time.values())
+    if figures:
+        from dmocc.plots import study_figures
+
+        for path in study_figures(solutions, problem, out):
+            _log(f"  wrote {path}")
+    tables["total_time"] = time.perf_counter() - t0
+    (out / "study.json").write_text(json.dumps(tables, indent=2))
+    _log(f"[{sc.name}] study done in {tables['total_time']:.1f} s; tables in {out / 'study.md'}")
+    return tables
+
+
+def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
+    objs = [o for o in OBJECTIVES if o in solutions]
+    cross = {i: {j: solutions[j].objectives[i] for j in objs} for i in ("J1", "J2", "J3", "J4")}
+    durations = {j: solutions[j].durations for j in objs}
+    quality = {j: solutions[j].info.get("quality", {}) for j in objs}
+    status = {j: {"success": solutions[j].success, "status": solutions[j].status,
+                  "iterations": solutions[j].iterations, "solve_time": solutions[j].solve_time,
+                  "max_violation": solutions[j].max_violation} for j in objs}
+    cols = [f"X{j[1]}" for j in objs]
+    md = [f"# Study: {sc.name}", "", sc.description, "",
+          f"Hand `{sc.hand}`, {sc.contact_model} contacts, mu = {sc.friction}, N_k = {problem.nk}, "
+          f"N_m = {problem.nm}; problem size {problem.problem_size()}; problem built in {problem.build_time:.1f} s, "
+          f"solver with exact derivatives in {sum(problem.solver_build_time.values()):.1f} s.", "",
+          "## Objective values J_ij = J_i(X_j) (cf. thesis tables 5.2/5.5/5.8/5.11)", "",
+          "| objective \\ solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+    for i in ("J1", "J2", "J3", "J4"):
+        md.append(f"| {i} | " + " | ".join(f"{cross[i][j]:.3g}" for j in objs) + " |")
+    md += ["", "## Phase durations in s (cf. tables 5.3/5.6/5.9/5.12)", "",
+           "| phase \\ solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols),
+           "| reaching T_k | " + " | ".join(f"{durations[j][0]:.4f}" for j in objs) + " |",
+           "| manipulation T_m | " + " | ".join(f"{durations[j][1]:.4f}" for j in objs) + " |",
+           "", "## Grasp quality at closure (cf. tables 5.4/5.7/5.10/5.13)", "",
+           "| quality \\ solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+    for qname in ("Q1", "Q2"):
+        md.append(f"| {qname} | " + " | ".join(f"{quality[j].get(qname, float('nan')):.4f}" for j in objs) + " |")
+    md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
+           "|---|---|---|---|---|---|"]
+    for j in objs:
+        s = status[j]
+        md.append(f"| X{j[1]} | {s['success']} | {s['status']} | {s['iterations']} | {s['solve_time']:.2f} | "
+                  f"{s['max_violation']:.1e} |")
+    (out / "study.md").write_text("\n".join(md) + "\n")
+    with open(out / "objectives.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["objective"] + cols)
+        for i in ("J1", "J2", "J3", "J4"):
+            w.writerow([i] + [repr(cross[i][j]) for j in objs])
+    with open(out / "durations.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["phase"] + cols)
+        w.writerow(["T_k"] + [repr(durations[j][0]) for j in objs])
+        w.writerow(["T_m"] + [repr(durations[j][1]) for j in objs])
+    with open(out / "quality.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["quality"] + cols)
+        for qname in ("Q1", "Q2"):
+            w.writerow([qname] + [repr(quality[j].get(qname)) for j in objs])
+    return {"scenario": sc.name, "objectives": cross, "durations": durations, "quality": quality, "status": status,
+            "problem_size": problem.problem_size(), "build_time": problem.build_time}

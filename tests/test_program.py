@@ -1,0 +1,70 @@
+"""The Drake-style mathematical program: variables, groups, parameters, both solvers."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dmocc.program import MathematicalProgram
+
+
+def _projection_program():
+    prog = MathematicalProgram("projection")
+    x = prog.new_variables("x", (3,), lb=-1, ub=1)
+    w = prog.new_parameters("w", (1,), value=1.0)
+    prog.add_constraint(x[0] + x[1], lb=1.0, ub=1.0, group="plane", label="row a")
+    prog.add_constraint(x[2], lb=-np.inf, ub=0.25, group="cap", label="row b")
+    prog.add_cost(w * ca.sumsqr(x - ca.DM([1.0, 2.0, 0.5])), name="distance")
+    return prog, x, w
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_solution_of_an_analytic_projection(solver):
+    """Projection of (1, 2, 0.5) onto x0 + x1 = 1, x2 <= 0.25, |x| <= 1: (0, 1, 0.25)."""
+    prog, x, _ = _projection_program()
+    result = prog.solve(solver=solver)
+    assert result.success
+    np.testing.assert_allclose(result.value(x), [0.0, 1.0, 0.25], atol=1e-6)
+    assert result.cost == pytest.approx(1.0 + 1.0 + 0.0625, abs=1e-6)
+    assert result.max_violation() < 1e-8
+    assert result.cost_breakdown() == {"distance": pytest.approx(result.cost)}
+
+
+def test_violations_name_group_and_label():
+    prog, x, _ = _projection_program()
+    result = prog.evaluate(prog.pack({"x": [0.5, 0.7, 0.9]}))
+    worst = result.violations()[0]
+    assert worst.group == "cap" and worst.label == "row b" and worst.amount == pytest.approx(0.65)
+    plane = next(v for v in result.violations() if v.group == "plane")
+    assert plane.amount == pytest.approx(0.2)
+
+
+def test_parameters_change_the_answer_without_rebuilding():
+    prog = MathematicalProgram()
+    x = prog.new_variables("x", (1,))
+    target = prog.new_parameters("target", (1,), value=1.0)
+    prog.add_cost(ca.sumsqr(x - target))
+    assert prog.solve().value(x)[0] == pytest.approx(1.0)
+    prog.set_parameter(target, 3.0)
+    assert prog.solve().value(x)[0] == pytest.approx(3.0)
+
+
+def test_matrix_variables_keep_their_shape_and_order():
+    prog = MathematicalProgram()
+    y = prog.new_variables("y", (2, 3))
+    target = np.arange(6.0).reshape(2, 3)
+    prog.add_cost(ca.sumsqr(y - ca.DM(target)))
+    np.testing.assert_allclose(prog.solve().value("y"), target, atol=1e-8)
+
+
+def test_bad_use_is_reported():
+    prog = MathematicalProgram()
+    prog.new_variables("x", (2,))
+    with pytest.raises(ValueError, match="exists already"):
+        prog.new_variables("x", (1,))
+    with pytest.raises(ValueError, match="scalar"):
+        prog.add_cost(ca.SX.sym("v", 2))
+    prog.set_initial_guess("x", [np.nan, 0.0])
+    with pytest.raises(ValueError, match="NaN"):
+        prog.solve()
+    with pytest.raises(ValueError, match="solver must be"):
+        MathematicalProgram().solve(solver="snopt")

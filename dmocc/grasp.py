@@ -46,7 +46,7 @@ from hand_models import load_hand
 from hand_models.loading import BUNDLED
 
 OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
-_CONE_EPS = 1e-5  # N: smoothing of the friction cones (a force far below any contact force of interest)
+_CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
 OBJECTIVE_NAMES = {
     "J0": "unity (feasibility), eq. 4.46",
     "J1": "grasp contact polygon centroid, eq. 4.47 (m^2)",
@@ -306,11 +306,12 @@ class GraspProblem:
             fnc = ca.dot(n_obj, force) / ca.sqrt(n_norm2)
             ft2 = ca.sumsqr(ca.cross(n_obj, force)) / n_norm2
             fn.append(fnc)
-            # Coulomb cone (eq. 3.17) in second-order-cone form, smoothed by a tiny force EPS so
-            # that it stays differentiable (and LICQ holds) at the apex: mu (-f_n) >= |f_t|.
-            cone.append(mu * (-fnc) - ca.sqrt(ft2 + _CONE_EPS**2))
+            # Coulomb cone (eq. 3.17) squared, mu^2 f_n^2 - |f_t|^2 >= EPS^2 (with f_n <= 0): the
+            # small margin keeps the forces off the apex, where the constraint gradient vanishes.
+            cone.append(mu**2 * fnc**2 - ft2 - _CONE_EPS**2)
             if self.rows == 4:  # torsional friction (eq. 3.20 as rebuilt): |m_n| <= gamma (-f_n)
-                tors.append(self.scenario.torsional_friction * (-fnc) - ca.sqrt(lc[3] ** 2 + _CONE_EPS**2 * 1e-4))
+                gamma = self.scenario.torsional_friction
+                tors.append(gamma**2 * fnc**2 - lc[3] ** 2 - (gamma * _CONE_EPS) ** 2)
         f["forces"] = ca.Function("forces", [qo, lam, rho_o],
                                   [ca.vertcat(*fn), ca.vertcat(*cone), ca.vertcat(*tors) if tors else ca.SX(0, 1)])
         gaps, points = [], []

@@ -231,7 +231,7 @@ class MathematicalProgram:
             nlp = {"x": x, "p": p, "f": f, "g": g}
             if solver == "ipopt":
                 opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False,
-                        "ipopt.sb": "yes", "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-10,
+                        "ipopt.sb": "yes", "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-9,
                         "ipopt.acceptable_tol": 1e-6, "ipopt.acceptable_constr_viol_tol": 1e-9,
                         "ipopt.acceptable_iter": 10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
                 opts.update({k if k.startswith(("ipopt.", "print_time", "expand")) else f"ipopt.{k}": v

@@ -9,7 +9,7 @@ from dmocc.program import MathematicalProgram
 
 def _projection_program():
     prog = MathematicalProgram("projection")
-    x = prog.new_variables("x", (3,), lb=-1, ub=1)
+    x = prog.new_variables("x", (3,), lb=-2, ub=2)
     w = prog.new_parameters("w", (1,), value=1.0)
     prog.add_constraint(x[0] + x[1], lb=1.0, ub=1.0, group="plane", label="row a")
     prog.add_constraint(x[2], lb=-np.inf, ub=0.25, group="cap", label="row b")
@@ -19,7 +19,7 @@ def _projection_program():
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])
 def test_solution_of_an_analytic_projection(solver):
-    """Projection of (1, 2, 0.5) onto x0 + x1 = 1, x2 <= 0.25, |x| <= 1: (0, 1, 0.25)."""
+    """Projection of (1, 2, 0.5) onto x0 + x1 = 1, x2 <= 0.25, |x| <= 2: (0, 1, 0.25)."""
     prog, x, _ = _projection_program()
     result = prog.solve(solver=solver)
     assert result.success

@@ -1,0 +1,117 @@
+"""The grasping OCP on the tip pinch (issue 4 acceptance, the parts that run in the default suite)."""
+
+import casadi as ca
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dmocc.cli import main
+from dmocc.lagrangian import hand_mechanics
+from dmocc.scenario import load
+from dmocc.simulate import simulate
+from dmocc.solution import GraspSolution
+
+
+@pytest.fixture(scope="module")
+def tip_pinch():
+    problem = load("tip_pinch_hard").problem()
+    solution = problem.solve("J0")
+    return problem, solution
+
+
+def test_node_residual_is_the_thesis_del_equation(rng):
+    """The OCP's DEL residual (P = dPhi/dtheta, forces through P^T Bt = I) equals the
+    integrator's eq. 4.31 with P(q) and Bt(q) on the same configurations."""
+    problem = load("tip_pinch_hard").problem()
+    model = problem.model
+    mech = hand_mechanics(model)
+    thetas = [model.random_theta(rng) for _ in range(3)]
+    qs = [model.director_q(t) for t in thetas]
+    _, P = problem.functions["phi"](thetas[1])
+    tau_a, tau_b = rng.standard_normal(model.nu), rng.standard_normal(model.nu)
+    h_p, h = 0.004, 0.007
+    ocp = np.asarray(problem.functions["del_free"](qs[0], qs[1], qs[2], P, tau_a, tau_b, h_p, h)).ravel()
+    ref = np.asarray(mech.del_residual(qs[0], qs[1], qs[2], tau_a, tau_b, h_p, h)).ravel() / ((h_p + h) / 2)
+    np.testing.assert_allclose(ocp, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_feasibility_solve_satisfies_every_group(tip_pinch):
+    problem, sol = tip_pinch
+    assert sol.success, sol.summary()
+    assert sol.max_violation <= 1e-8, sol.worst_violation()
+
+
+def test_solution_is_physical(tip_pinch):
+    problem, sol = tip_pinch
+    v, d = sol.variables, sol.derived
+    lower, upper = problem.lower, problem.upper
+    assert np.all(v["theta"] >= lower - 1e-9) and np.all(v["theta"] <= upper + 1e-9)
+    assert np.all(d["normal_force"] < 0)  # every contact pushes on the object
+    force = d["contact_force"]
+    normal = d["normal_force"][..., None]
+    tangential = np.linalg.norm(force - 0 * force, axis=2) ** 2 - normal[..., 0] ** 2
+    assert np.all(np.sqrt(np.maximum(tangential, 0)) <= problem.scenario.friction * -normal[..., 0] + 1e-9)
+    # the object was lifted as the task asks and ends at rest
+    lift = d["q_obj"][-1, 2] - d["q_obj"][0, 2]
+    assert lift >= problem.scenario.task["lift"] - 1e-9
+
+
+def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
+    """Re-simulating the optimal reaching torques with dmocc.simulate gives the optimal joint angles."""
+    problem, sol = tip_pinch
+    v = sol.variables
+    k = problem.nk
+    dt = v["T"][0] / k
+    traj = simulate(problem.model, v["theta"][0], np.zeros(problem.model.nu), dt, k, v["tau"][:k])
+    np.testing.assert_allclose(traj.theta, v["theta"][:k + 1], atol=1e-6)
+
+
+def test_no_digit_penetrates_the_object_while_reaching(tip_pinch):
+    problem, sol = tip_pinch
+    model = problem.model
+    obj_geom = problem.obj.coal_geometry()
+    q_obj = problem.q_obj_start
+    obj_tf = coal.Transform3s(q_obj[3:].reshape(3, 3).T, q_obj[:3])
+    data, gdata = model.pin_model.createData(), pin.GeometryData(model.pin_geometry)
+    worst = np.inf
+    for theta in sol.variables["theta"][:problem.nk]:
+        pin.updateGeometryPlacements(model.pin_model, data, model.pin_geometry, gdata, theta)
+        for i, go in enumerate(model.pin_geometry.geometryObjects):
+            req, res = coal.DistanceRequest(), coal.DistanceResult()
+            req.enable_signed_distance = True
+            m = gdata.oMg[i]
+            dist = coal.distance(go.geometry, coal.Transform3s(m.rotation, m.translation), obj_geom, obj_tf, req, res)
+            worst = min(worst, dist)
+    assert worst > -1e-3, f"a digit penetrates the object by {-worst * 1e3:.2f} mm during reaching"
+
+
+def test_solution_round_trips_through_its_directory(tip_pinch, tmp_path):
+    _, sol = tip_pinch
+    sol.save(tmp_path / "J0")
+    back = GraspSolution.load(tmp_path / "J0")
+    assert back.success == sol.success and back.objectives == pytest.approx(sol.objectives)
+    for name, value in sol.variables.items():
+        np.testing.assert_array_equal(back.variables[name], value)
+    assert back.durations == sol.durations
+
+
+def test_warm_started_objective_improves_on_the_feasible_guess(tip_pinch):
+    problem, sol0 = tip_pinch
+    sol4 = problem.solve("J4", initial_guess=sol0)
+    assert sol4.success and sol4.max_violation <= 1e-8
+    assert sol4.objectives["J4"] < sol0.objectives["J4"]
+
+
+def test_an_infeasible_task_fails_loudly_and_writes_its_result(tmp_path, capsys):
+    """A lift of 2 m within 0.5 s cannot be done: exit 1, one-line reason, result written."""
+    text = load("tip_pinch_hard").source
+    scenario = tmp_path / "impossible.toml"
+    scenario.write_text(open(text).read().replace("lift = 0.02 ", "lift = 2.0 "))
+    code = main(["solve", str(scenario), "--out", str(tmp_path / "out"), "--quiet",
+                 "--objective", "J0"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "solve failed" in err and "violated by" in err
+    back = GraspSolution.load(tmp_path / "out")
+    assert back.success is False and back.max_violation > 1e-3

@@ -318,7 +318,7 @@ class GraspProblem:
         q_ini = ca.DM(self.q_obj_start)
         for c in range(nc):
             x, _, _ = self._digit(q, c, rho[c, :].T)
-            gaps.append(obj.gap(q_ini, x, self.faces[c]))
+            gaps.append(obj.clearance(q_ini, x))
             points.append(x)
         f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
         f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])
@@ -336,8 +336,10 @@ class GraspProblem:
         tmax = np.array([self._torque_bound(n) for n in self.joint_names])
         tau = prog.new_variables("tau", (N, nu), -np.tile(tmax, (N, 1)), np.tile(tmax, (N, 1)))
         T = prog.new_variables("T", (2,), sc.duration_bounds[0], sc.duration_bounds[1], sc.duration_initial)
-        qo_lo, qo_hi = np.full((nm, 12), -1.5), np.full((nm, 12), 1.5)
+        qo_lo, qo_hi = np.full((nm, 12), -3.0), np.full((nm, 12), 3.0)
         lo_final, hi_final = self._final_object_bounds()
+        if np.any(np.asarray(lo_final) > np.asarray(hi_final)) or np.any(np.abs(lo_final) > 3.0):
+            raise ValueError(f"scenario {sc.name}: the [task] asks for a final object position outside +-3 m")
         qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
         q_obj = prog.new_variables("q_obj", (nm, 12), qo_lo, qo_hi)
         lam = prog.new_variables("lam", (nm + 1, self.n_lam), -50.0, 50.0)
@@ -466,7 +468,7 @@ class GraspProblem:
         """Bounds on the final object configuration (position rows 0-2) from the task."""
         task = self.scenario.task
         start = self.q_obj_start[:3]
-        lo, hi = [-1.5] * 3, [1.5] * 3
+        lo, hi = [-3.0] * 3, [3.0] * 3
         if "lift" in task:
             lo[2] = start[2] + float(task["lift"])
         if "move" in task:

@@ -178,6 +178,14 @@ def _newton(fun, x0, args, tol, max_iter):
         dx = np.linalg.solve(np.asarray(jac), -r)
         small = float(np.max(np.abs(dx))) / (1.0 + float(np.max(np.abs(x))))
         stalled = prev is not None and norm >= 0.5 * prev and small <= 1e-9
+        if small > 1e-6:  # far from the solution: backtrack while the residual grows
+            step = 1.0
+            for _ in range(12):
+                trial = np.max(np.abs(np.asarray(fun(x + step * dx, *args)[0])))
+                if np.isfinite(trial) and trial < norm:
+                    break
+                step /= 2
+            dx = step * dx
         x = x + dx
         if small <= tol or stalled:
             r, _, q_next = fun(x, *args)
@@ -198,7 +206,7 @@ def _object_twist(stepper, q, nu, qo) -> np.ndarray:
 
 def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, q_obj0=None, v_obj0=None,
              contacts=(), force_split: str = "symmetric", gravity=None, tol: float = 1e-13,
-             max_iter: int = 25, progress: bool = False) -> Trajectory:
+             max_iter: int = 25, progress: bool = False, u_guess=None) -> Trajectory:
     """Simulate ``n_steps`` steps of size ``dt`` (s) from Pinocchio configuration ``theta0``
     and velocity ``v0``.
 
@@ -213,6 +221,10 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         gravity: gravity vector (default the model's).
         tol: Newton tolerance on the relative step size.
         progress: print a progress line to stderr every few seconds.
+        u_guess: optional ``(n_steps, nu)`` increments to start Newton's method from at
+            each step (default: the previous step's increment). With large steps the
+            DEL equations can have several solutions; this selects the one near a
+            known trajectory (e.g. to re-simulate an optimal control solution).
 
     Raises:
         StepConvergenceError: a step did not converge; the trajectory so far is attached.
@@ -264,6 +276,8 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         for n in range(n_steps):
             taus[n] = tau_of(n, n * dt, theta[n])
             qo_n = qo[n] if obj is not None else zero12
+            if u_guess is not None:
+                x[:nu_dim] = np.asarray(u_guess, float)[n]
             if n == 0:
                 args = (q[0], nus[0], qo_n, nuo0, taus[0])
                 x, r, it, dq_next, ok = _newton(stepper.first, x, args, tol, max_iter)

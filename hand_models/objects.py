@@ -56,10 +56,31 @@ def _cross(lib, a, b):
     return ca.cross(a, b) if lib is ca else np.cross(a, b)
 
 
+_SHARPNESS = 2000.0  # 1/m: the smooth maximum of clearance() is within log(n)/2000 m (< 1 mm) of the max
+
+
+def _smooth_max(values, lib):
+    """log-sum-exp maximum (at least the maximum, at most log(n)/_SHARPNESS above it)."""
+    if lib is ca:
+        v = ca.vertcat(*values)
+        top = ca.mmax(v)
+        return top + ca.log(ca.sum1(ca.exp(_SHARPNESS * (v - top)))) / _SHARPNESS
+    v = np.array([float(x) for x in values])
+    top = v.max()
+    return top + np.log(np.sum(np.exp(_SHARPNESS * (v - top)))) / _SHARPNESS
+
+
 class RigidObject:
     """Common part of the object shapes: mass matrix, configuration, world points."""
 
     mass: float
+
+    def clearance(self, q_obj, x):
+        """A smooth measure of how far ``x`` is outside the whole solid (m): positive
+        outside, negative inside, zero on the surface up to less than 1 mm (a log-sum-exp
+        maximum of the distances to the bounding surfaces). Used to keep points out of the
+        object while the hand approaches it."""
+        raise NotImplementedError
 
     @property
     def euler(self) -> np.ndarray:
@@ -149,6 +170,13 @@ class Box(RigidObject):
         rho = self.coefficients(q_obj, x)
         return s * rho[k] - self.half_extents[k]
 
+    def clearance(self, q_obj, x):
+        rho = self.coefficients(q_obj, x)
+        terms = []
+        for k in range(3):
+            terms += [rho[k] - self.half_extents[k], -rho[k] - self.half_extents[k]]
+        return _smooth_max(terms, _lib(q_obj, x))
+
     def coal_geometry(self):
         import coal
 
@@ -192,6 +220,13 @@ class Cylinder(RigidObject):
         rho = self.coefficients(q_obj, x)
         sqrt = ca.sqrt if _lib(q_obj, x) is ca else np.sqrt
         return sqrt(rho[0] ** 2 + rho[1] ** 2) - self.radius
+
+    def clearance(self, q_obj, x):
+        lib = _lib(q_obj, x)
+        rho = self.coefficients(q_obj, x)
+        sqrt = ca.sqrt if lib is ca else np.sqrt
+        radial = sqrt(rho[0] ** 2 + rho[1] ** 2 + 1e-12) - self.radius
+        return _smooth_max([radial, rho[2] - self.half_length, -rho[2] - self.half_length], lib)
 
     def coal_geometry(self):
         import coal
@@ -237,6 +272,9 @@ class Sphere(RigidObject):
         r = x - q_obj[0:3]
         norm = ca.norm_2(r) if _lib(q_obj, x) is ca else np.linalg.norm(r)
         return norm - self.radius
+
+    def clearance(self, q_obj, x):
+        return self.gap(q_obj, x)
 
     def coal_geometry(self):
         import coal

@@ -1,0 +1,34 @@
+"""Grasp matrix and the thesis' indices on cases derived by hand."""
+
+import numpy as np
+import pytest
+
+from quality import grasp_matrix_from_contacts, isotropy_index, uniformity_index
+
+
+def test_two_antipodal_hard_contacts_leave_one_free_rotation():
+    """Contacts at (+-r, 0, 0) about the origin: G has rank 5 (the spin about x is free);
+    singular values sqrt(2) (three forces), sqrt(2) r (moments about y and z), 0.
+    Q1 uses the smallest non-zero one: r."""
+    r = 0.01
+    G = grasp_matrix_from_contacts(np.array([[r, 0, 0], [-r, 0, 0]]), np.array([[1.0, 0, 0], [-1.0, 0, 0]]),
+                                   np.zeros(3))
+    s = np.linalg.svd(G, compute_uv=False)
+    np.testing.assert_allclose(s, [np.sqrt(2)] * 3 + [np.sqrt(2) * r] * 2 + [0.0], atol=1e-12)
+    assert isotropy_index(G) == pytest.approx(r)
+
+
+def test_soft_contacts_remove_the_free_rotation():
+    r = 0.01
+    G = grasp_matrix_from_contacts(np.array([[r, 0, 0], [-r, 0, 0]]), np.array([[1.0, 0, 0], [-1.0, 0, 0]]),
+                                   np.zeros(3), model="soft")
+    s = np.linalg.svd(G, compute_uv=False)
+    assert s[-1] > 0.1 * r  # the moment about the normal is transmitted
+
+
+def test_indices_reject_bad_input():
+    with pytest.raises(ValueError, match="NaN"):
+        isotropy_index(np.array([[np.nan, 1.0]]))
+    with pytest.raises(ValueError, match="at least one contact"):
+        grasp_matrix_from_contacts(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
+    assert uniformity_index(np.diag([2.0, 1.0])) == pytest.approx(0.5)

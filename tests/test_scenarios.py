@@ -1,0 +1,57 @@
+"""Every bundled scenario loads, builds and is feasible; the full studies are marked slow."""
+
+import numpy as np
+import pytest
+
+from dmocc.grasp import OBJECTIVES
+from dmocc.scenario import available, load
+
+SCENARIOS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
+
+
+def test_bundled_scenarios_are_the_thesis_four():
+    assert sorted(available()) == sorted(SCENARIOS)
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_is_feasible_from_its_default_guess(name):
+    problem = load(name).problem()
+    sol = problem.solve("J0")
+    assert sol.success, sol.summary()
+    assert sol.max_violation <= 1e-8, sol.worst_violation()
+    assert np.all(sol.derived["normal_force"] < 0)
+
+
+def test_a_larger_hand_solves_the_same_task():
+    """The tip pinch with the 95th-percentile two-finger hand (its own parameter file)."""
+    scenario = load("tip_pinch_hard").with_hand("two_finger_95th")
+    problem = scenario.problem()
+    assert problem.model.name == "two_finger_hand_95th"
+    sol = problem.solve("J0")
+    assert sol.success and sol.max_violation <= 1e-8, sol.summary()
+
+
+def test_scenario_errors_name_the_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(open(load("tip_pinch_hard").source).read().replace('contact_model = "hard"',
+                                                                     'contact_model = "sticky"'))
+    with pytest.raises(ValueError, match="contact_model"):
+        load(bad)
+    with pytest.raises(FileNotFoundError, match="bundled scenarios"):
+        load("no_such_grasp")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
+    from dmocc.study import run_study
+
+    tables = run_study(name, tmp_path, figures=True)
+    for objective in OBJECTIVES:
+        status = tables["status"][objective]
+        assert status["success"] and status["max_violation"] <= 1e-8, (objective, status)
+    cross = tables["objectives"]
+    for i in ("J1", "J2", "J3", "J4"):
+        assert cross[i][i] < cross[i]["J0"], (i, cross[i])
+    assert cross["J3"]["J3"] < 1e-2 * cross["J3"]["J0"]  # contact forces drop by orders of magnitude
+    assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0

@@ -4,6 +4,10 @@ Discrete mechanics (thesis 4.3)
     hand_mechanics, object_mechanics -- discrete Lagrangian, DEL residuals, Legendre transforms
     Contact, make_contact, contact_constraints -- PwoF, hard and soft contacts (eq. 3.11-3.19)
     simulate, Trajectory, StepConvergenceError -- forward dynamics by the DEL equations
+Optimal control (thesis 4.4-5)
+    MathematicalProgram            -- variables, grouped constraints, costs, solve -> result
+    GraspProblem, GraspSolution    -- the hybrid grasping OCP and its saved solution
+    scenarios.load, run_study      -- bundled scenarios; J0..J4 studies with tables and figures
 Checks and benchmarks
     check_hand -- verify a director model against Pinocchio
     bench      -- ``dmocc bench ...`` figures
@@ -15,8 +19,14 @@ from dmocc.checks import check_hand
 from dmocc.contacts import Contact, contact_constraints, make_contact
 from dmocc.lagrangian import hand_mechanics, object_mechanics
 from dmocc.simulate import StepConvergenceError, Trajectory, simulate
+from dmocc.program import MathematicalProgram
+from dmocc import scenario as scenarios
+from dmocc.grasp import GraspProblem
+from dmocc.solution import GraspSolution
+from dmocc.study import run_study
 
 __all__ = [
     "hand_mechanics", "object_mechanics", "Contact", "make_contact", "contact_constraints",
     "simulate", "Trajectory", "StepConvergenceError", "check_hand",
+    "MathematicalProgram", "GraspProblem", "GraspSolution", "scenarios", "run_study",
 ]

@@ -88,3 +88,49 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
         (out / "integrator_benchmark.json").write_text(json.dumps(report, indent=2))
         print(f"wrote {out / 'integrator_energy.png'} and {out / 'integrator_benchmark.json'}")
     return report
+
+
+def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Path | None = None) -> dict:
+    """Solve time per scenario and objective (IPOPT; J1-J4 warm-started from J0), median over
+    ``repeats``, and the IPOPT/SQP time ratio on each scenario's J0 problem."""
+    from dmocc.grasp import OBJECTIVES
+    from dmocc.scenario import available, load
+
+    scenarios = scenarios or available()
+    report: dict = {"scenarios": {}}
+    t_all = time.perf_counter()
+    for name in scenarios:
+        t0 = time.perf_counter()
+        problem = load(name).problem()
+        build = problem.build_time
+        entry = {"problem_build_s": build, "size": problem.problem_size(), "ipopt": {}}
+        base = None
+        for objective in OBJECTIVES:
+            times, sol = [], None
+            for _ in range(repeats):
+                sol = problem.solve(objective, initial_guess=None if objective == "J0" else base)
+                times.append(sol.solve_time)
+            if objective == "J0":
+                base = sol
+            entry["ipopt"][objective] = {"median_s": float(np.median(times)), "iterations": sol.iterations,
+                                         "success": sol.success}
+            print(f"  {name:16s} {objective} ipopt {np.median(times):7.2f} s  {sol.iterations:5d} it  "
+                  f"{'ok' if sol.success else 'FAILED'}", flush=True)
+        entry["solver_build_s"] = sum(problem.solver_build_time.values())
+        if sqp:
+            sol = problem.solve("J0", solver="sqp", options={"max_iter": 200})
+            entry["sqp_J0"] = {"time_s": sol.solve_time, "iterations": sol.iterations, "success": sol.success,
+                               "status": sol.status}
+            ratio = entry["ipopt"]["J0"]["median_s"] / sol.solve_time if sol.solve_time > 0 else float("nan")
+            entry["ipopt_over_sqp_J0"] = ratio
+            print(f"  {name:16s} J0 sqp   {sol.solve_time:7.2f} s  {sol.iterations:5d} it  {sol.status}; "
+                  f"time ratio ipopt/sqp = {ratio:.3f}", flush=True)
+        entry["total_s"] = time.perf_counter() - t0
+        report["scenarios"][name] = entry
+    report["total_s"] = time.perf_counter() - t_all
+    print(f"  all scenarios: {report['total_s']:.1f} s (including problem and solver construction)")
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "grasp_benchmark.json").write_text(json.dumps(report, indent=2))
+    return report

@@ -107,6 +107,8 @@ def _bench(args: argparse.Namespace) -> int:
 
     if args.which == "integrator":
         bench.integrator(args.out)
+    else:
+        bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
 
 
@@ -164,9 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures",
                        description="Benchmarks print speed and accuracy figures (never pass/fail). "
-                                   "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand.")
-    p.add_argument("which", choices=["integrator"], help="which benchmark")
+                                   "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand; "
+                                   "grasp: solve time per scenario and objective, and IPOPT vs SQP on J0.")
+    p.add_argument("which", choices=["integrator", "grasp"], help="which benchmark")
     p.add_argument("--out", help="directory for the plot and the JSON figures")
+    p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable)")
+    p.add_argument("--repeats", type=int, default=1, help="grasp: solves per objective for the median")
+    p.add_argument("--no-sqp", action="store_true", help="grasp: skip the SQP (ProxQP) comparison")
     p.set_defaults(func=_bench)
     return parser
 

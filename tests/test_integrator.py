@@ -203,3 +203,24 @@ def test_bad_inputs_are_named(models):
     theta, obj, q_obj, contacts = _held_cylinder(model, "hard")
     with pytest.raises(ValueError, match="violated"):
         simulate(model, theta, np.zeros(model.nu), 1e-3, 2, obj=obj, q_obj0=q_obj + 0.01, contacts=contacts)
+
+
+def test_frictionless_contacts_keep_the_digit_points_on_the_surface(models):
+    """PwoF (eq. 3.11 as a signed distance): the digit points stay on the cylinder surface
+    while the object slides between the pads (no gravity, the fingers squeeze)."""
+    model = models("two_finger")
+    theta, obj, q_obj, _ = _held_cylinder(model, "hard")
+    q = model.director_q(theta)
+    contacts = []
+    for name in ("index_distal", "thumb_distal"):
+        body = model.body(name)
+        contacts.append(make_contact(model, obj, q, q_obj, name, [0.0, -body.cylinder[0], 0.3 * body.cylinder[1]],
+                                     "pwof"))
+    squeeze = np.zeros(model.nu)
+    squeeze[model.joint("index_mcp").dofs.start] = 1e-3
+    traj = simulate(model, theta, np.zeros(model.nu), 1e-3, 100, squeeze, obj=obj, q_obj0=q_obj,
+                    contacts=contacts, gravity=(0.0, 0.0, 0.0))
+    g_c = contact_constraints(model, obj, contacts)
+    worst = max(float(np.max(np.abs(np.asarray(g_c(traj.q[k], traj.q_obj[k]))))) for k in range(len(traj.t)))
+    assert worst < 1e-10
+    assert np.linalg.norm(traj.q_obj[-1, :3] - traj.q_obj[0, :3]) > 1e-6  # the object was pushed

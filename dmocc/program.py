@@ -18,7 +18,10 @@ Parameters can be changed between solves (``set_parameter``) without
 rebuilding the solver, which is how a study switches objectives.
 
 Solvers: ``"ipopt"`` (bundled with CasADi, MUMPS) and ``"sqp"`` (CasADi's
-``sqpmethod`` with ProxQP, the open counterpart of fmincon's SQP).
+``sqpmethod`` with ProxQP, the open counterpart of fmincon's SQP). IPOPT stops
+when the constraints hold to 1e-9 (absolute, the units of each constraint) and
+the scaled optimality error is below 1e-6 (the thesis used fmincon with 1e-8
+and 1e-4).
 """
 
 from __future__ import annotations
@@ -231,7 +234,7 @@ class MathematicalProgram:
             nlp = {"x": x, "p": p, "f": f, "g": g}
             if solver == "ipopt":
                 opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False,
-                        "ipopt.sb": "yes", "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-9,
+                        "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": 1e-9,
                         "ipopt.acceptable_tol": 1e-6, "ipopt.acceptable_constr_viol_tol": 1e-9,
                         "ipopt.acceptable_iter": 10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
                 opts.update({k if k.startswith(("ipopt.", "print_time", "expand")) else f"ipopt.{k}": v

@@ -4,7 +4,7 @@
 matrix; where the grasp leaves a free motion (a zero singular value, e.g. the
 rotation about the line through two hard contacts) the smallest non-zero one
 is used, as the thesis does with sigma_5. ``uniformity_index(H)`` (Q2):
-smallest over largest singular value of the hand Jacobian. Both are
+smallest over largest (non-zero) singular value of the hand Jacobian. Both are
 dimensionless but depend on the length unit of the moment rows (metres here).
 """
 
@@ -32,7 +32,12 @@ def isotropy_index(grasp_matrix: np.ndarray, rtol: float = 1e-9) -> float:
     return float(nonzero[-1] / s[0])
 
 
-def uniformity_index(hand_jacobian: np.ndarray) -> float:
-    """Q2 = sigma_min / sigma_max of H (eq. 3.30)."""
+def uniformity_index(hand_jacobian: np.ndarray, rtol: float = 1e-9) -> float:
+    """Q2 = sigma_min / sigma_max of H (eq. 3.30), sigma_min the smallest singular value above
+    ``rtol * sigma_max``: two contacts on one rigid phalanx make H rank deficient (their
+    relative velocity along the line joining them is zero), the same situation as Q1's."""
     s = _singular_values(hand_jacobian, "hand_jacobian")
-    return float(s[-1] / s[0]) if s[0] > 0 else 0.0
+    if s[0] == 0:
+        return 0.0
+    nonzero = s[s > rtol * s[0]]
+    return float(nonzero[-1] / s[0])

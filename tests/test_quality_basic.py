@@ -32,3 +32,16 @@ def test_indices_reject_bad_input():
     with pytest.raises(ValueError, match="at least one contact"):
         grasp_matrix_from_contacts(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
     assert uniformity_index(np.diag([2.0, 1.0])) == pytest.approx(0.5)
+
+
+def test_two_points_on_one_rigid_link_give_a_rank_deficient_hand_jacobian(rng):
+    """Four joints moving one planar link (twist = B qdot, B 3 x 4) touched at two points:
+    the point velocities are A twist (A 4 x 3), so H = A B has rank 3 and a zero singular
+    value; Q2 uses the non-zero ones, sigma_3 / sigma_1."""
+    B = rng.standard_normal((3, 4))
+    points = np.array([[0.02, 0.01], [0.05, -0.01]])
+    A = np.vstack([np.array([[1.0, 0.0, -p[1]], [0.0, 1.0, p[0]]]) for p in points])  # (vx, vy, w) -> v_p
+    H = A @ B
+    s = np.linalg.svd(H, compute_uv=False)
+    assert s[3] < 1e-12 * s[0]
+    assert uniformity_index(H) == pytest.approx(s[2] / s[0])

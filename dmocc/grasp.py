@@ -579,7 +579,6 @@ class GraspProblem:
         from dmocc.solution import GraspSolution
 
         w = _objective_weights(objective)
-        self.program.set_parameter(self.weights, w)
         if initial_guess is None:
             values = self.default_initial_guess()
         elif isinstance(initial_guess, dict):
@@ -587,6 +586,14 @@ class GraspProblem:
         else:
             values = initial_guess.variables
         x0 = self.program.pack(values)
+        # Scale each objective term by its value at the initial guess, so that the solver sees
+        # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2): this changes the
+        # scaling of the problem, not its minimiser; reported objective values are unscaled.
+        at_guess = self.evaluate_objectives(x0)
+        for i, name in enumerate(OBJECTIVES[1:], start=1):
+            if w[i] != 0:
+                w[i] /= max(at_guess[name], 1e-12)
+        self.program.set_parameter(self.weights, w)
         key = (solver, verbose)
         if key not in self.solver_build_time:
             self.solver_build_time[key] = self.program.prepare(solver, options, verbose)

@@ -58,6 +58,55 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
     return tables
 
 
+_WHY = (
+    "The numbers cannot match the thesis to the digit: the thesis does not give its hand "
+    "dimensions, object sizes and masses, start and target poses, torque bounds or the exact "
+    "contact areas (here: a 50th-percentile hand from AMMR's scaling of the Buchholz ratios, the "
+    "scenario file's assumed object and task, assumed torque bounds of 1-20 N m), and its solver "
+    "(fmincon SQP) stops at other local minima. The thesis' phases are also much shorter "
+    "(0.01-0.1 s) than ours (0.3-0.5 s) with the same bounds: our J0 starts from a kinematic guess "
+    "at the initial 0.1 s and IPOPT lengthens them; J2 and J3 favour long phases (slower motion, "
+    "smaller forces), which both studies show. J3 and J4 are sums over nodes and joints, so their "
+    "magnitudes depend on the object mass, the grasp forces of the feasible guess and the joint "
+    "ranges. Q1 is set by the contact geometry (object radius, lever arms in metres), which is why "
+    "it is of the thesis' order and nearly constant across objectives in both."
+)
+
+
+def _thesis_comparison(name: str, cross, durations, quality, objs) -> list[str]:
+    import tomllib
+
+    path = Path(__file__).parent / "data" / "thesis_chapter5.toml"
+    with open(path, "rb") as f:
+        ref = tomllib.load(f).get(name)
+    if ref is None or len(objs) != 5:
+        return []
+    md = ["", "## Comparison with the thesis", "",
+          "| quantity | source | X0 | X1 | X2 | X3 | X4 |", "|---|---|---|---|---|---|---|"]
+    for key in ("J1", "J2", "J3", "J4"):
+        md.append(f"| {key} | thesis | " + " | ".join(f"{v:.3g}" for v in ref[key]) + " |")
+        md.append(f"| {key} | here | " + " | ".join(f"{cross[key][j]:.3g}" for j in objs) + " |")
+    for key, idx in (("T_k", 0), ("T_m", 1)):
+        md.append(f"| {key} (s) | thesis | " + " | ".join(f"{v:.4f}" for v in ref[key]) + " |")
+        md.append(f"| {key} (s) | here | " + " | ".join(f"{durations[j][idx]:.4f}" for j in objs) + " |")
+    for key in ("Q1", "Q2"):
+        md.append(f"| {key} | thesis | " + " | ".join(f"{v:.4f}" for v in ref[key]) + " |")
+        md.append(f"| {key} | here | " + " | ".join(f"{quality[j].get(key, float('nan')):.4f}" for j in objs) + " |")
+    ours_own = all(cross[i][i] < cross[i]["J0"] for i in ("J1", "J2", "J3", "J4"))
+    thesis_own = all(ref[i][int(i[1])] < ref[i][0] for i in ("J1", "J2", "J3", "J4"))
+    j3_ours = cross["J3"]["J0"] / max(cross["J3"]["J3"], 1e-300)
+    j3_thesis = ref["J3"][0] / ref["J3"][3]
+    longer = durations["J2"][0] + durations["J2"][1] > durations["J0"][0] + durations["J0"][1]
+    md += ["", "In kind:", "",
+           f"- each objective is lowest at its own solution (J_ii < J_i0): here {ours_own}, thesis {thesis_own};",
+           f"- J3 lowers the normal forces by a factor {j3_ours:.3g} here, {j3_thesis:.3g} in the thesis;",
+           f"- J2 lowers the torque changes ({cross['J2']['J0']:.3g} -> {cross['J2']['J2']:.3g}) and "
+           f"{'lengthens' if longer else 'does not lengthen'} the motion "
+           f"(T_k + T_m = {sum(durations['J0']):.3f} s -> {sum(durations['J2']):.3f} s).",
+           "", "Why the values differ: " + _WHY]
+    return md
+
+
 def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
     objs = [o for o in OBJECTIVES if o in solutions]
     cross = {i: {j: solutions[j].objectives[i] for j in objs} for i in ("J1", "J2", "J3", "J4")}
@@ -89,6 +138,7 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
         s = status[j]
         md.append(f"| X{j[1]} | {s['success']} | {s['status']} | {s['iterations']} | {s['solve_time']:.2f} | "
                   f"{s['max_violation']:.1e} |")
+    md += _thesis_comparison(sc.name, cross, durations, quality, objs)
     (out / "study.md").write_text("\n".join(md) + "\n")
     with open(out / "objectives.csv", "w", newline="") as f:
         w = csv.writer(f)

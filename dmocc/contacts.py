@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from hand_models.contact_geometry import digit_point
+from hand_models.objects import default_face
 
 CONTACT_MODELS = {"pwof": 1, "hard": 3, "soft": 4}
 
@@ -63,7 +64,7 @@ def make_contact(model, obj, q: np.ndarray, q_obj: np.ndarray, body: str, rho_di
     q_body = np.asarray(q)[model.body_slice(body)]
     x = digit_point(q_body, np.asarray(rho_digit, float))
     rho_obj = obj.coefficients(np.asarray(q_obj, float), x)
-    face = face if face is not None else _default_face(obj)
+    face = face if face is not None else default_face(obj)
     t_dig = o_obj = None
     if kind == "soft":
         frame = obj.contact_frame(np.asarray(q_obj, float), rho_obj, face)
@@ -72,14 +73,6 @@ def make_contact(model, obj, q: np.ndarray, q_obj: np.ndarray, body: str, rho_di
         t_dig = tuple(d_body.T @ frame[:, 1])
         o_obj = tuple(d_obj.T @ frame[:, 2])
     return Contact(body, kind, tuple(map(float, rho_digit)), tuple(map(float, rho_obj)), face, t_dig, o_obj)
-
-
-def _default_face(obj) -> str:
-    from hand_models.objects import Box, Cylinder
-
-    if isinstance(obj, Box):
-        return "right"
-    return "side" if isinstance(obj, Cylinder) else "surface"
 
 
 def contact_constraints(model, obj, contacts) -> ca.Function:

@@ -8,8 +8,9 @@ contacts close at node ``k = N_k``. Unknowns:
 name       shape            meaning
 =========  ===============  ===================================================
 theta      (N+1, nu)        joint angles (the hand configuration is
-                            ``q_n = Fd(theta_n - theta_ref, q_ref)``, exact, so
-                            increments ``u_n+1 = theta_n+1 - theta_n``)
+                            ``q_n = Phi(theta_n)``, which equals
+                            ``Fd(theta_n - theta_ref, q_ref)``, so the increments
+                            are ``u_n+1 = theta_n+1 - theta_n``)
 tau        (N, nu)          joint torques, one per interval (N m)
 T          (2,)             phase durations ``T_k, T_m`` (s)
 q_obj      (N_m, 12)        object configurations at nodes ``k+1..N``
@@ -39,10 +40,11 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from dmocc.lagrangian import hand_mechanics, internal_constraints, object_mechanics, rigid_body_null_space
+from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_null_space
 from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
+from hand_models.objects import default_face
 from hand_models.loading import BUNDLED
 
 OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
@@ -95,10 +97,8 @@ class GraspProblem:
         self.upper = model.pin_model.upperPositionLimit.copy()
         self.arm = np.array([n.startswith(("forearm", "wrist")) for n in self.joint_names])
         self.forearm = np.array([n.startswith("forearm") for n in self.joint_names])
-        self.q_ref = model.director_q(model.theta_ref)
-        self.hand_mech = hand_mechanics(model)
         self.obj_mech = object_mechanics(self.obj, model.gravity)
-        self.faces = [c.face or _default_face(self.obj) for c in sc.contacts]
+        self.faces = [c.face or default_face(self.obj) for c in sc.contacts]
         self.obj_rotation = orientation_from_spec(sc.object)
         self.closure = self._closure_posture()
         self.q_obj_start = self.obj.director_q(self.closure["object_position"], self.obj_rotation)
@@ -633,12 +633,6 @@ class GraspProblem:
 
 def _skew(v):
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
-def _default_face(obj) -> str:
-    from hand_models.objects import Box, Cylinder
-
-    return "right" if isinstance(obj, Box) else ("side" if isinstance(obj, Cylinder) else "surface")
 
 
 def _objective_weights(objective) -> np.ndarray:

@@ -26,7 +26,6 @@ and 1e-4).
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -350,6 +349,3 @@ def _reshape(flat: np.ndarray, shape) -> np.ndarray:
     out = flat.reshape(cols, rows).T
     return out[:, 0].copy() if cols == 1 else out.copy()
 
-
-def print_progress(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)

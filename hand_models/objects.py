@@ -280,3 +280,11 @@ class Sphere(RigidObject):
         import coal
 
         return coal.Sphere(self.radius)
+
+
+def default_face(obj) -> str:
+    """The face name used when a contact names none: "right" (+d2) of a box, the
+    curved "side" of a cylinder, the "surface" of a sphere."""
+    if isinstance(obj, Box):
+        return "right"
+    return "side" if isinstance(obj, Cylinder) else "surface"

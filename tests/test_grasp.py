@@ -48,10 +48,9 @@ def test_solution_is_physical(tip_pinch):
     lower, upper = problem.lower, problem.upper
     assert np.all(v["theta"] >= lower - 1e-9) and np.all(v["theta"] <= upper + 1e-9)
     assert np.all(d["normal_force"] < 0)  # every contact pushes on the object
-    force = d["contact_force"]
-    normal = d["normal_force"][..., None]
-    tangential = np.linalg.norm(force - 0 * force, axis=2) ** 2 - normal[..., 0] ** 2
-    assert np.all(np.sqrt(np.maximum(tangential, 0)) <= problem.scenario.friction * -normal[..., 0] + 1e-9)
+    normal = d["normal_force"]
+    tangential = np.sqrt(np.maximum(np.sum(d["contact_force"] ** 2, axis=2) - normal**2, 0.0))
+    assert np.all(tangential <= problem.scenario.friction * -normal + 1e-9)  # Coulomb cones (eq. 3.17)
     # the object was lifted as the task asks and ends at rest
     lift = d["q_obj"][-1, 2] - d["q_obj"][0, 2]
     assert lift >= problem.scenario.task["lift"] - 1e-9

@@ -206,7 +206,8 @@ def _object_twist(stepper, q, nu, qo) -> np.ndarray:
 
 def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, q_obj0=None, v_obj0=None,
              contacts=(), force_split: str = "symmetric", gravity=None, tol: float = 1e-13,
-             max_iter: int = 25, progress: bool = False, u_guess=None) -> Trajectory:
+             max_iter: int = 25, progress: bool = False, u_guess=None, theta_prev=None, q_obj_prev=None,
+             tau_prev=None) -> Trajectory:
     """Simulate ``n_steps`` steps of size ``dt`` (s) from Pinocchio configuration ``theta0``
     and velocity ``v0``.
 
@@ -221,8 +222,13 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         gravity: gravity vector (default the model's).
         tol: Newton tolerance on the relative step size.
         progress: print a progress line to stderr every few seconds.
+        theta_prev, q_obj_prev, tau_prev: start from two nodes instead of a velocity: the
+            configurations (and the torque of the interval) before ``theta0``; the first
+            step is then an ordinary DEL step (e.g. to continue an optimal control solution
+            from a node in its middle). ``v0`` is ignored.
         u_guess: optional ``(n_steps, nu)`` increments to start Newton's method from at
-            each step (default: the previous step's increment). With large steps the
+            each step (default: the previous step's increment); with an object, rows may
+            also carry the object increment (12) and the contact multipliers after ``u``. With large steps the
             DEL equations can have several solutions; this selects the one near a
             known trajectory (e.g. to re-simulate an optimal control solution).
 
@@ -231,6 +237,9 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
     """
     theta0 = np.asarray(theta0, float)
     nu_dim = model.nu
+    two_node = theta_prev is not None
+    if two_node:
+        v0 = (model.velocity_from_pinocchio(theta0, pin_difference(model, theta_prev, theta0)) / dt)
     v0 = np.asarray(v0, float)
     if v0.shape != (nu_dim,):
         raise ValueError(f"v0 must have {nu_dim} entries (Pinocchio's velocity), got shape {v0.shape}")
@@ -270,6 +279,13 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
     dq = np.zeros((n_steps + 1, model.nq))  # dq[n] = q[n] - q[n-1]
     dqo = np.zeros((n_steps + 1, 12))
     zero12 = np.zeros(12)
+    if two_node:
+        dq[0] = q[0] - model.director_q(np.asarray(theta_prev, float))
+        x[:nu_dim] = pin_difference(model, theta_prev, theta0)
+        if obj is not None:
+            dqo[0] = qo[0] - np.asarray(q_obj_prev if q_obj_prev is not None else qo[0], float)
+            x[nu_dim:nu_dim + 12] = dqo[0]
+        tau_before = np.zeros(nu_dim) if tau_prev is None else np.asarray(tau_prev, float)
     t_start = last_print = time.monotonic()
     done = 0
     try:
@@ -277,12 +293,14 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
             taus[n] = tau_of(n, n * dt, theta[n])
             qo_n = qo[n] if obj is not None else zero12
             if u_guess is not None:
-                x[:nu_dim] = np.asarray(u_guess, float)[n]
-            if n == 0:
+                row = np.asarray(u_guess, float)[n]
+                x[:row.size] = row
+            if n == 0 and not two_node:
                 args = (q[0], nus[0], qo_n, nuo0, taus[0])
                 x, r, it, dq_next, ok = _newton(stepper.first, x, args, tol, max_iter)
             else:
-                args = (dq[n], q[n], dqo[n], qo_n, taus[n - 1], taus[n])
+                before = taus[n - 1] if n > 0 else tau_before
+                args = (dq[n], q[n], dqo[n], qo_n, before, taus[n])
                 x, r, it, dq_next, ok = _newton(stepper.step, x, args, tol, max_iter)
             res[n], its[n] = r, it
             if not ok or not np.all(np.isfinite(x)):
@@ -305,6 +323,13 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         raise StepConvergenceError(stop.step, stop.residual, traj) from None
     return _finish(stepper, model, dt, q, dq, dqo, theta, nus, taus, res, its, qo, lam, done, grav,
                    time.monotonic() - t_start)
+
+
+def pin_difference(model, theta_a, theta_b) -> np.ndarray:
+    """Pinocchio's ``difference`` (tangent vector from ``theta_a`` to ``theta_b``)."""
+    import pinocchio as pin
+
+    return pin.difference(model.pin_model, np.asarray(theta_a, float), np.asarray(theta_b, float))
 
 
 class _Stop(Exception):

@@ -75,6 +75,42 @@ def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
     assert np.max(np.abs(traj.theta - v["theta"][:k + 1])) < 1e-3 * np.max(np.abs(increments))
 
 
+def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
+    """From the node after closure, simulating the optimal torques with the object held by the
+    optimal contacts reproduces the optimal hand and object trajectories over the next steps.
+    (Over the whole phase it does not: the optimum meets its DEL residuals to 1e-9 only, and
+    the open-loop motion of the light phalanges amplifies that until Newton's method at one
+    step lands elsewhere; the optimal trajectory itself satisfies every step equation of
+    `simulate`, which the residual check below shows.)"""
+    from dmocc.contacts import Contact
+
+    problem, sol = tip_pinch
+    v, k, N = sol.variables, problem.nk, problem.N
+    dt = v["T"][1] / problem.nm
+    contacts = [Contact(spec.body, "hard", tuple(v["rho"][c]), tuple(v["rho_obj"][c]))
+                for c, spec in enumerate(problem.scenario.contacts)]
+    q_obj = sol.derived["q_obj"]
+    # Newton starts at each step from the optimal unknowns perturbed by 1 %: long steps (~20 ms)
+    # admit several DEL solutions, and the test is that the optimal one is a solution
+    guess = np.hstack([np.diff(v["theta"][k + 1:], axis=0), np.diff(q_obj[k + 1:], axis=0), v["lam"][2:]])
+    guess *= 1 + 0.01 * np.random.default_rng(1).standard_normal(guess.shape)
+    steps = 4
+    traj = simulate(problem.model, v["theta"][k + 1], None, dt, steps, v["tau"][k + 1:k + 1 + steps],
+                    obj=problem.obj, q_obj0=q_obj[k + 1], contacts=contacts,
+                    theta_prev=v["theta"][k], q_obj_prev=q_obj[k], tau_prev=v["tau"][k], u_guess=guess[:steps])
+    np.testing.assert_allclose(traj.theta, v["theta"][k + 1:k + 2 + steps], atol=1e-5)
+    np.testing.assert_allclose(traj.q_obj, q_obj[k + 1:k + 2 + steps], atol=1e-6)
+    # every manipulation node of the optimum solves simulate's step equations
+    from dmocc.simulate import _Stepper
+
+    stepper = _Stepper(problem.model, dt, problem.obj, contacts, "symmetric", None)
+    q = sol.derived["q"]
+    for n in range(k + 1, N):
+        x = np.concatenate([v["theta"][n + 1] - v["theta"][n], q_obj[n + 1] - q_obj[n], v["lam"][n - k]])
+        r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n - 1], v["tau"][n])
+        assert np.max(np.abs(np.asarray(r))) < 1e-9
+
+
 def test_no_digit_penetrates_the_object_while_reaching(tip_pinch):
     problem, sol = tip_pinch
     model = problem.model

@@ -44,7 +44,7 @@ from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_
 from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
-from hand_models.objects import default_face
+from hand_models.objects import Box, default_face
 from hand_models.loading import BUNDLED
 
 OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
@@ -318,7 +318,9 @@ class GraspProblem:
         q_ini = ca.DM(self.q_obj_start)
         for c in range(nc):
             x, _, _ = self._digit(q, c, rho[c, :].T)
-            gaps.append(obj.clearance(q_ini, x))
+            # boxes: a smooth clearance from the whole solid (a face's plane alone is not enough);
+            # cylinders and spheres: the signed distance to the curved surface
+            gaps.append(obj.clearance(q_ini, x) if isinstance(obj, Box) else obj.gap(q_ini, x, self.faces[c]))
             points.append(x)
         f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
         f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])

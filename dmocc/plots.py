@@ -68,15 +68,34 @@ def study_figures(solutions: dict, problem, out: Path) -> list[Path]:
             ang = np.degrees(np.arctan2(rho[c, 1], rho[c, 0]))
             axes[0].scatter(rho[c, 2] * 1e3, ang, color=COLORS[obj], marker="os^v"[c % 4],
                             label=f"X{obj[1]}" if c == 0 else None)
-            axes[1].scatter(rho_o[c, 2] * 1e3, np.degrees(np.arctan2(rho_o[c, 1], rho_o[c, 0])),
-                            color=COLORS[obj], marker="os^v"[c % 4])
+            axes[1].scatter(*_object_coordinates(problem, c, rho_o[c]), color=COLORS[obj], marker="os^v"[c % 4])
     axes[0].set_xlabel("position along the digit axis rho_3 (mm)")
     axes[0].set_ylabel("angle around the digit (deg)")
     axes[0].set_title("contact points on the digits (marker = contact)")
-    axes[1].set_xlabel("object coordinate rho_3 (mm)")
-    axes[1].set_ylabel("angle atan2(rho_2, rho_1) (deg)")
+    axes[1].set_xlabel(_object_axis_labels(problem)[0])
+    axes[1].set_ylabel(_object_axis_labels(problem)[1])
     axes[1].set_title("contact points on the object")
     axes[0].legend(title="solution")
     written += _save(fig, out / "contact_points")
     plt.close(fig)
     return written
+
+
+def _object_coordinates(problem, c: int, rho) -> tuple[float, float]:
+    """Plot coordinates of an object contact point: (axial mm, angle deg) on a cylinder or
+    sphere, the two in-face coordinates (mm) on a box face."""
+    from hand_models.objects import BOX_FACES, Box
+
+    if isinstance(problem.obj, Box):
+        k, _ = BOX_FACES[problem.faces[c]]
+        a, b = [i for i in range(3) if i != k]
+        return rho[a] * 1e3, rho[b] * 1e3
+    return rho[2] * 1e3, float(np.degrees(np.arctan2(rho[1], rho[0])))
+
+
+def _object_axis_labels(problem) -> tuple[str, str]:
+    from hand_models.objects import Box
+
+    if isinstance(problem.obj, Box):
+        return "first in-face coordinate (mm)", "second in-face coordinate (mm)"
+    return "object coordinate rho_3 (mm)", "angle atan2(rho_2, rho_1) (deg)"

@@ -74,9 +74,8 @@ class GraspProblem:
     the problem is not changed by solving.
     """
 
-    def __init__(self, scenario: Scenario, *, symbolic: str = "SX"):
+    def __init__(self, scenario: Scenario):
         t0 = time.perf_counter()
-        self.symbolic = symbolic
         self.scenario = sc = scenario
         self.model = model = load_hand(_hand_source(sc))
         self.obj = object_from_spec(sc.object)
@@ -330,7 +329,7 @@ class GraspProblem:
         sc, model = self.scenario, self.model
         nk, nm, N, nc, nu = self.nk, self.nm, self.N, self.nc, model.nu
         k = nk
-        prog = self.program = MathematicalProgram(sc.name, symbolic=self.symbolic)
+        prog = self.program = MathematicalProgram(sc.name)
         lo_t = np.tile(self.lower, (N + 1, 1))
         hi_t = np.tile(self.upper, (N + 1, 1))
         lo_t[0] = hi_t[0] = self.theta_start
@@ -346,8 +345,7 @@ class GraspProblem:
         q_obj = prog.new_variables("q_obj", (nm, 12), qo_lo, qo_hi)
         lam = prog.new_variables("lam", (nm + 1, self.n_lam), -50.0, 50.0)
         rho, rho_o = self._contact_point_variables(prog)
-        o_obj = (prog.new_variables("o_obj", (nc, 3), -1.5, 1.5) if self.rows == 4
-                 else (ca.MX(nc, 0) if self.symbolic == "MX" else ca.SX(nc, 0)))
+        o_obj = prog.new_variables("o_obj", (nc, 3), -1.5, 1.5) if self.rows == 4 else ca.SX(nc, 0)
         weights = prog.new_parameters("weights", (5,), [1.0, 0, 0, 0, 0])
         self.vars = {"theta": theta, "tau": tau, "T": T, "q_obj": q_obj, "lam": lam, "rho": rho, "rho_obj": rho_o}
         if self.rows == 4:

@@ -24,8 +24,8 @@ def test_95th_percentile_hand_is_larger_and_otherwise_the_same(models):
     for a, b in zip(small.bodies, large.bodies):
         if a.cylinder is not None and a.link != "forearm":
             assert b.cylinder[1] == pytest.approx(scale * a.cylinder[1], rel=1e-9)
-    tip = lambda m: m.pin_model  # noqa: E731
-    assert tip(large).njoints == tip(small).njoints
+    assert large.pin_model.njoints == small.pin_model.njoints
+    assert sum(b.mass for b in large.bodies) > sum(b.mass for b in small.bodies)
 
 
 def test_a_variant_is_one_parameter_file_away(tmp_path):

@@ -7,8 +7,8 @@ import pytest
 from dmocc.program import MathematicalProgram
 
 
-def _projection_program():
-    prog = MathematicalProgram("projection")
+def _projection_program(symbolic="SX"):
+    prog = MathematicalProgram("projection", symbolic=symbolic)
     x = prog.new_variables("x", (3,), lb=-2, ub=2)
     w = prog.new_parameters("w", (1,), value=1.0)
     prog.add_constraint(x[0] + x[1], lb=1.0, ub=1.0, group="plane", label="row a")
@@ -17,10 +17,10 @@ def _projection_program():
     return prog, x, w
 
 
-@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
-def test_solution_of_an_analytic_projection(solver):
+@pytest.mark.parametrize("solver, symbolic", [("ipopt", "SX"), ("sqp", "SX"), ("ipopt", "MX")])
+def test_solution_of_an_analytic_projection(solver, symbolic):
     """Projection of (1, 2, 0.5) onto x0 + x1 = 1, x2 <= 0.25, |x| <= 2: (0, 1, 0.25)."""
-    prog, x, _ = _projection_program()
+    prog, x, _ = _projection_program(symbolic)
     result = prog.solve(solver=solver)
     assert result.success
     np.testing.assert_allclose(result.value(x), [0.0, 1.0, 0.25], atol=1e-6)

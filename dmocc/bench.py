@@ -118,7 +118,9 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
                   f"{'ok' if sol.success else 'FAILED'}", flush=True)
         entry["solver_build_s"] = sum(problem.solver_build_time.values())
         if sqp:
-            sol = problem.solve("J0", solver="sqp", options={"max_iter": 200})
+            # SQP iterations cost far more than IPOPT's here (each QP is solved by ProxQP from
+            # scratch); 30 iterations bound the benchmark's time, and the status says if it converged
+            sol = problem.solve("J0", solver="sqp", options={"max_iter": 30})
             entry["sqp_J0"] = {"time_s": sol.solve_time, "iterations": sol.iterations, "success": sol.success,
                                "status": sol.status}
             ratio = entry["ipopt"]["J0"]["median_s"] / sol.solve_time if sol.solve_time > 0 else float("nan")

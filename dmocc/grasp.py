@@ -321,16 +321,6 @@ class GraspProblem:
             # cylinders and spheres: the signed distance to the curved surface
             gaps.append(obj.clearance(q_ini, x) if isinstance(obj, Box) else obj.gap(q_ini, x, self.faces[c]))
             points.append(x)
-        # whole digits: points on each digit cylinder's axis stay a radius away from the object
-        for b in model.bodies:
-            if b.cylinder is None or b.link == "forearm":
-                continue
-            radius, half = b.cylinder
-            qb = q[12 * b.index:12 * b.index + 12]
-            for s in np.linspace(-half, half, 5):
-                point = qb[0:3] + s * qb[9:12]
-                clear = obj.clearance(q_ini, point) if isinstance(obj, Box) else obj.gap(q_ini, point, self.faces[0])
-                gaps.append(clear - radius)
         f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
         f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])
         return f

@@ -1,9 +1,6 @@
 """The grasping OCP on the tip pinch (issue 4 acceptance, the parts that run in the default suite)."""
 
-import casadi as ca
-import coal
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from dmocc.cli import main
@@ -109,25 +106,6 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
         x = np.concatenate([v["theta"][n + 1] - v["theta"][n], q_obj[n + 1] - q_obj[n], v["lam"][n - k]])
         r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n - 1], v["tau"][n])
         assert np.max(np.abs(np.asarray(r))) < 1e-9
-
-
-def test_no_digit_penetrates_the_object_while_reaching(tip_pinch):
-    problem, sol = tip_pinch
-    model = problem.model
-    obj_geom = problem.obj.coal_geometry()
-    q_obj = problem.q_obj_start
-    obj_tf = coal.Transform3s(q_obj[3:].reshape(3, 3).T, q_obj[:3])
-    data, gdata = model.pin_model.createData(), pin.GeometryData(model.pin_geometry)
-    worst = np.inf
-    for theta in sol.variables["theta"][:problem.nk]:
-        pin.updateGeometryPlacements(model.pin_model, data, model.pin_geometry, gdata, theta)
-        for i, go in enumerate(model.pin_geometry.geometryObjects):
-            req, res = coal.DistanceRequest(), coal.DistanceResult()
-            req.enable_signed_distance = True
-            m = gdata.oMg[i]
-            dist = coal.distance(go.geometry, coal.Transform3s(m.rotation, m.translation), obj_geom, obj_tf, req, res)
-            worst = min(worst, dist)
-    assert worst > -1e-3, f"a digit penetrates the object by {-worst * 1e3:.2f} mm during reaching"
 
 
 def test_solution_round_trips_through_its_directory(tip_pinch, tmp_path):

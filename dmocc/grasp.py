@@ -606,10 +606,13 @@ class GraspProblem:
         return {"J0": 1.0, **{f"J{i + 1}": float(v) for i, v in enumerate(vals)}}
 
     def quality_at_closure(self, solution) -> dict[str, float]:
-        """Grasp isotropy Q1 and uniformity of transformation Q2 (eq. 3.29-3.30) of a
-        solution at the closure node, from the grasp matrix and hand Jacobian of its
-        contact constraints (eq. 3.27-3.28)."""
-        from quality import grasp_matrix, hand_jacobian, isotropy_index, uniformity_index
+        """Grasp quality of a solution at the closure node: the thesis' isotropy Q1 and
+        uniformity Q2 (eq. 3.29-3.30, from the grasp matrix and hand Jacobian of its contact
+        constraints, eq. 3.27-3.28), sigma_min(G), and from the contact points and normals
+        on the object the Ferrari-Canny epsilon (L1, 8-edge cones, the scenario's mu and
+        torsional friction, moments over the largest contact distance) and force closure."""
+        from quality import (ferrari_canny, force_closure, grasp_matrix, hand_jacobian, isotropy_index,
+                             min_singular_value, uniformity_index)
 
         v = solution.variables
         theta_k = v["theta"][self.nk]
@@ -619,7 +622,16 @@ class GraspProblem:
             q_k, self.q_obj_start, v["rho"], v["rho_obj"], o_obj))
         G = grasp_matrix(go, np.asarray(rigid_body_null_space(ca.DM(self.q_obj_start))))
         H = hand_jacobian(gq, p_k)
-        return {"Q1": isotropy_index(G), "Q2": uniformity_index(H)}
+        qo = self.q_obj_start
+        rho_o = np.asarray(v["rho_obj"], float).reshape(self.nc, 3)
+        points = np.array([self.obj.point(qo, rho_o[c]) for c in range(self.nc)])
+        normals = -np.array([np.asarray(self.obj.contact_frame(qo, rho_o[c], self.faces[c]), float)[:, 0]
+                             for c in range(self.nc)])  # inward: the direction the digits push
+        wrench = dict(points=points, normals=normals, centre=qo[0:3],
+                      model="hard" if self.rows == 3 else "soft", mu=self.scenario.friction,
+                      torsional_friction=self.scenario.torsional_friction)
+        return {"Q1": isotropy_index(G), "Q2": uniformity_index(H), "sigma_min_G": min_singular_value(G),
+                "epsilon_L1": ferrari_canny(**wrench), "force_closure": float(force_closure(**wrench))}
 
     def problem_size(self) -> dict:
         """Variables, equality and inequality constraints (as in thesis table 5.1)."""

@@ -107,6 +107,9 @@ def _thesis_comparison(name: str, cross, durations, quality, objs) -> list[str]:
     return md
 
 
+QUALITY_ROWS = ("Q1", "Q2", "sigma_min_G", "epsilon_L1", "force_closure")
+
+
 def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
     objs = [o for o in OBJECTIVES if o in solutions]
     cross = {i: {j: solutions[j].objectives[i] for j in objs} for i in ("J1", "J2", "J3", "J4")}
@@ -130,8 +133,12 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            "| manipulation T_m | " + " | ".join(f"{durations[j][1]:.4f}" for j in objs) + " |",
            "", "## Grasp quality at closure (cf. tables 5.4/5.7/5.10/5.13)", "",
            "| quality \\ solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
-    for qname in ("Q1", "Q2"):
-        md.append(f"| {qname} | " + " | ".join(f"{quality[j].get(qname, float('nan')):.4f}" for j in objs) + " |")
+    for qname in QUALITY_ROWS:
+        md.append(f"| {qname} | " + " | ".join(f"{quality[j].get(qname, float('nan')):.4g}" for j in objs) + " |")
+    md += ["", "Q1, Q2: thesis eq. 3.29-3.30; sigma_min_G: smallest singular value of G (moment rows in m); "
+           "epsilon_L1: Ferrari-Canny epsilon of the L1 grasp wrench space (8-edge cones, moments over the "
+           "largest contact distance); force_closure: 1 if the contacts resist every wrench (LP). "
+           "Two hard contacts leave the spin about their line free: sigma_min_G = epsilon_L1 = 0 there."]
     md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
            "|---|---|---|---|---|---|"]
     for j in objs:
@@ -153,7 +160,7 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
     with open(out / "quality.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["quality"] + cols)
-        for qname in ("Q1", "Q2"):
+        for qname in QUALITY_ROWS:
             w.writerow([qname] + [repr(quality[j].get(qname)) for j in objs])
     return {"scenario": sc.name, "objectives": cross, "durations": durations, "quality": quality, "status": status,
             "problem_size": problem.problem_size(), "build_time": problem.build_time}

@@ -137,3 +137,21 @@ def test_an_infeasible_task_fails_loudly_and_writes_its_result(tmp_path, capsys)
     assert "solve failed" in err and "violated by" in err
     back = GraspSolution.load(tmp_path / "out")
     assert back.success is False and back.max_violation > 1e-3
+
+
+def test_quality_at_closure_agrees_with_the_textbook_grasp_matrix(tip_pinch):
+    """Q1 from the director-coordinate grasp matrix (eq. 3.28) equals Q1 of the textbook grasp
+    matrix built from the solution's contact points on the object about its centre; two hard
+    pulp contacts leave the spin about their line free, so epsilon is 0 and the grasp is not
+    force closure, which the study table reports."""
+    from quality import grasp_matrix_from_contacts, isotropy_index
+
+    problem, sol = tip_pinch
+    q = problem.quality_at_closure(sol)
+    qo = problem.q_obj_start
+    rho_o = sol.variables["rho_obj"].reshape(problem.nc, 3)
+    points = np.array([problem.obj.point(qo, r) for r in rho_o])
+    G = grasp_matrix_from_contacts(points, np.tile([1.0, 0, 0], (problem.nc, 1)), qo[:3])
+    assert q["Q1"] == pytest.approx(isotropy_index(G), rel=1e-6)
+    assert 0 < q["Q2"] <= 1
+    assert q["epsilon_L1"] == 0.0 and q["force_closure"] == 0.0 and q["sigma_min_G"] < 1e-9

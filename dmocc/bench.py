@@ -1,4 +1,4 @@
-"""Benchmarks (figures printed, never asserted): ``dmocc bench integrator``.
+"""Benchmarks (figures printed, never asserted): ``dmocc bench integrator|grasp|thumb``.
 
 integrator
     The two-finger hand under gravity, released from a random posture, for
@@ -135,4 +135,40 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "grasp_benchmark.json").write_text(json.dumps(report, indent=2))
+    return report
+
+
+def thumb(workers: int = 2, out_dir: str | Path | None = None) -> dict:
+    """The five thumb models of thesis table 2.2 (base, variant_1..4), maximum and grasp RoM,
+    13^5 postures each: wall time of the whole computation on ``workers`` processes, and,
+    for the base model's maximum RoM, the alpha-shape volume of the thinned cloud against
+    the full one (the price of the default 1 mm thinning)."""
+    from dmocc import thumb_workspace as tw
+    from hand_models import load_hand
+    from hand_models.alpha_shape import alpha_shape
+    from hand_models.workspace import rom_grid, tip_cloud
+
+    models = ("base", "variant_1", "variant_2", "variant_3", "variant_4")
+    settings = tw.WorkspaceSettings()
+    print(f"thumb workspace: {len(models)} models x 2 RoMs x {settings.divisions ** 5} postures, "
+          f"{workers} workers", flush=True)
+    t0 = time.perf_counter()
+    results = tw.compute(models, settings, workers, progress=lambda s: print("  " + s, flush=True))
+    wall = time.perf_counter() - t0
+    print(f"  all {2 * len(models)} clouds and alpha shapes: {wall:.1f} s wall time", flush=True)
+    model = load_hand("thumb_base")
+    cloud = tip_cloud(model, rom_grid(tw.rom_limits(model, "maximum"), settings.divisions), "thumb_tip")
+    t1 = time.perf_counter()
+    full = alpha_shape(cloud, settings.alpha).volume
+    t_full = time.perf_counter() - t1
+    thinned = results["base"]["maximum"]["volume"]
+    print(f"  base, maximum RoM: full cloud {full * 1e6:.2f} cm^3 in {t_full:.1f} s, thinned to "
+          f"{settings.resolution * 1e3:g} mm {thinned * 1e6:.2f} cm^3 ({100 * (thinned / full - 1):+.2f} %)")
+    report = {"wall_s": wall, "workers": workers, "full_volume_cm3": full * 1e6, "thinned_volume_cm3": thinned * 1e6,
+              "full_alpha_shape_s": t_full,
+              "tasks": {f"{m}_{rom}": r[rom]["seconds"] for m, r in results.items() for rom in r}}
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "thumb_benchmark.json").write_text(json.dumps(report, indent=2))
     return report

@@ -102,11 +102,27 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _thumb_workspace(args: argparse.Namespace) -> int:
+    from dmocc import thumb_workspace as tw
+
+    settings = tw.WorkspaceSettings(divisions=args.divisions, alpha=args.alpha * 1e-3,
+                                    resolution=None if args.resolution == 0 else args.resolution * 1e-3)
+    try:
+        tw.run(args.out, tuple(args.model) if args.model else tw.THUMB_MODELS, settings, workers=args.workers)
+    except ValueError as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    print((Path(args.out) / "table_2_2.md").read_text())
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from dmocc import bench
 
     if args.which == "integrator":
         bench.integrator(args.out)
+    elif args.which == "thumb":
+        bench.thumb(workers=args.workers, out_dir=args.out)
     else:
         bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
@@ -164,11 +180,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="print the solver's iterations")
     p.set_defaults(func=_study)
 
+    import os
+
+    p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",
+                       description="For each thumb model (base, variant_1..4, universal; urdf/thumb_*.urdf) and each "
+                                   "RoM of thesis table 2.1, move the thumb through divisions^5 postures, compute the "
+                                   "alpha-shape volume of the tip cloud, check that the grasp cloud lies inside the "
+                                   "maximum shape and measure the metacarpal's internal rotation; writes table_2_2.md/"
+                                   ".csv, report.md, alpha_shapes.npz and figures 2.7 and 2.8.")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--model", action="append", help="only this thumb model (repeatable)")
+    p.add_argument("--divisions", type=int, default=13, help="values per DoF (default 13, as the thesis)")
+    p.add_argument("--alpha", type=float, default=5.0, help="alpha radius in mm (default 5: the thesis' 0.5 cm)")
+    p.add_argument("--resolution", type=float, default=1.25,
+                   help="thin clouds to one point per cube of this side in mm before the tetrahedralisation "
+                        "(default 1.25 = alpha/4: -0.5 %% in volume, 3x faster; 0 keeps every point)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: one per core)")
+    p.set_defaults(func=_thumb_workspace)
+
     p = sub.add_parser("bench", help="run a benchmark and print its figures",
                        description="Benchmarks print speed and accuracy figures (never pass/fail). "
                                    "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand; "
-                                   "grasp: solve time per scenario and objective, and IPOPT vs SQP on J0.")
-    p.add_argument("which", choices=["integrator", "grasp"], help="which benchmark")
+                                   "grasp: solve time per scenario and objective, and IPOPT vs SQP on J0; "
+                                   "thumb: the five thumb models of table 2.2, both RoMs, 13^5 points each, and the "
+                                   "volume change due to thinning the clouds.")
+    p.add_argument("which", choices=["integrator", "grasp", "thumb"], help="which benchmark")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="thumb: processes")
     p.add_argument("--out", help="directory for the plot and the JSON figures")
     p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable)")
     p.add_argument("--repeats", type=int, default=1, help="grasp: solves per objective for the median")

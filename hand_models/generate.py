@@ -37,11 +37,15 @@ from hand_models.urdf import URDF_DIR
 PARAMS_DIR = Path(__file__).parent / "params"
 ANATOMY_FILE = Path(__file__).parent / "data" / "anatomy.toml"
 
-# Bundled hands: URDF file name -> parameter file.
-BUNDLED = {
+THUMB_MODELS_FILE = PARAMS_DIR / "thumb_models.toml"
+THUMB_MODELS = ("base", "variant_1", "variant_2", "variant_3", "variant_4", "universal")
+
+# Bundled hands: URDF file name -> parameter file (and model name for the thumb models file).
+BUNDLED: dict[str, str] = {
     "two_finger_hand.urdf": "two_finger_50th.toml",
     "two_finger_hand_95th.urdf": "two_finger_95th.toml",
     "full_hand.urdf": "full_hand_50th.toml",
+    **{f"thumb_{m}.urdf": f"thumb_models.toml#{m}" for m in THUMB_MODELS},
 }
 
 _X, _Y, _Z = np.eye(3)
@@ -196,15 +200,39 @@ def _common_normal_point(point1, axis1, axis2, distance, towards) -> np.ndarray:
 
 
 def _load(params_path: Path) -> tuple[dict, dict]:
-    with open(params_path, "rb") as f:
+    """Parameters of ``params_path`` (``file.toml`` or ``thumb_models.toml#NAME``) and the anatomy."""
+    path, _, model = str(params_path).partition("#")
+    with open(path, "rb") as f:
         params = tomllib.load(f)
     with open(ANATOMY_FILE, "rb") as f:
         anatomy = tomllib.load(f)
+    if model:
+        params = _thumb_model_params(params, model, path)
     return params, anatomy
 
 
+def _thumb_model_params(raw: dict, model: str, source: str) -> dict:
+    """Merge ``[common]`` with ``[models.MODEL]`` of a thumb models file into hand parameters."""
+    models = raw.get("models", {})
+    if model not in models:
+        raise ValueError(f"{source}: no thumb model {model!r}; models: {sorted(models)}")
+    entry = models[model]
+    params = {key: dict(value) for key, value in raw["common"].items()}
+    params["hand"]["name"] = f"thumb_{model}"
+    params["thumb"].update(entry.get("thumb", {}))
+    params["thumb_axes"] = dict(entry.get("thumb_axes", {}))
+    params["description"] = entry.get("description", "")
+    return params
+
+
+def thumb_model_params(model: str) -> dict:
+    """Hand parameters of one model of ``params/thumb_models.toml`` (``THUMB_MODELS``)."""
+    return _load(Path(f"{THUMB_MODELS_FILE}#{model}"))[0]
+
+
 def build_hand(params_path: str | Path) -> _HandBuilder:
-    """Build the links and joints of the hand described by a parameter file."""
+    """Build the links and joints of the hand described by a parameter file
+    (``file.toml``, or ``thumb_models.toml#NAME`` for one thumb model)."""
     params, anatomy = _load(Path(params_path))
     hand = params["hand"]
     hl, hb = hand["hand_length"], hand["hand_breadth"]
@@ -226,8 +254,11 @@ def build_hand(params_path: str | Path) -> _HandBuilder:
     elif hand["base"] == "floating":
         b.add_link("world", np.eye(3), wrist)
         palm_parent = None
+    elif hand["base"] == "fixed":
+        palm_parent = "fixed"
     else:
-        raise ValueError(f"{params_path}: [hand] base must be 'forearm' or 'floating', not {hand['base']!r}")
+        raise ValueError(f"{params_path}: [hand] base must be 'forearm', 'floating' or 'fixed', "
+                         f"not {hand['base']!r}")
 
     palm_cfg = params["palm"]
     palm = b.add_link("palm", _FINGER_FRAME, wrist)
@@ -235,7 +266,7 @@ def build_hand(params_path: str | Path) -> _HandBuilder:
     b.add_box(palm, np.array([palm_len / 2, 0.0, 0.0]), [hb, palm_cfg["thickness"], palm_len])
     if palm_parent is None:
         b.floating("wrist_free", "world", "palm")
-    else:
+    elif palm_parent != "fixed":
         # Wrist flexion about y (fixed in the forearm), then deviation about the palm's dorsal axis.
         b.two_axis(("wrist_flexion", "wrist_deviation"), palm_parent, "palm", wrist, _Y, _Z,
                    (rom["wrist"]["fe"], rom["wrist"]["deviation"]))
@@ -275,7 +306,8 @@ def _add_finger(b: _HandBuilder, digit: str, hl: float, hb: float, anatomy: dict
 
 def _add_thumb(b: _HandBuilder, params: dict, anatomy: dict, radii) -> None:
     """Thumb of three bones: nino CMC and MCP (thesis eq. 2.6-2.7) and a skewed IP."""
-    hand, th, ax = params["hand"], params["thumb"], anatomy["thumb_axes"]
+    hand, th = params["hand"], params["thumb"]
+    ax = {**anatomy["thumb_axes"], **params.get("thumb_axes", {})}
     hl, hb = hand["hand_length"], hand["hand_breadth"]
     rom = anatomy["rom"]["maximum"]
     lengths = [r * hl for r in anatomy["segment_ratios"]["thumb"][1:]]
@@ -293,7 +325,7 @@ def _add_thumb(b: _HandBuilder, params: dict, anatomy: dict, radii) -> None:
     a = np.radians(ax["cmc_aa_angle_to_mc1"])
     n_cmc_aa = _unit(np.cos(a) * ez + np.sin(a) * ey)
     dist = ax["cmc_common_normal_at_hl182"] * hl / 0.182
-    p_aa = _common_normal_point(cmc, n_cmc_fe, n_cmc_aa, dist, ez)
+    p_aa = _common_normal_point(cmc, n_cmc_fe, n_cmc_aa, dist, th.get("cmc_normal_sign", 1.0) * ez)
     mc_base = p_aa - ax["cmc_aa_location_along_mc1"] * lengths[0] * ez
     mc_end = mc_base + lengths[0] * ez
     mc = b.add_link("thumb_metacarpal", rot, p_aa)
@@ -328,12 +360,15 @@ def _add_thumb(b: _HandBuilder, params: dict, anatomy: dict, radii) -> None:
 
 
 def generate_urdf(params_path: str | Path) -> str:
-    """URDF text of the hand described by ``params_path`` (a ``.toml`` parameter file)."""
+    """URDF text of the hand described by ``params_path`` (a ``.toml`` parameter file, or
+    ``thumb_models.toml#NAME``)."""
     params_path = Path(params_path)
     params, _ = _load(params_path)
     builder = build_hand(params_path)
     comment = (f"Generated by hand_models.generate from {params_path.name}; "
                "edit the parameter file, not this file.")
+    if params.get("description"):
+        comment += f" Model: {params['description']}."
     return builder.urdf(params["hand"]["name"], comment)
 
 

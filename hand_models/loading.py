@@ -35,6 +35,8 @@ BUNDLED = {
     "two_finger": "two_finger_hand.urdf",
     "two_finger_95th": "two_finger_hand_95th.urdf",
     "full_hand": "full_hand.urdf",
+    **{f"thumb_{m}": f"thumb_{m}.urdf" for m in ("base", "variant_1", "variant_2", "variant_3", "variant_4",
+                                                  "universal")},
 }
 SUPPORTED_URDF_JOINTS = ("revolute", "continuous", "prismatic", "fixed", "floating")
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",

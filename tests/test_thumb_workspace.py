@@ -1,0 +1,146 @@
+"""Thumb models, workspace clouds and alpha shapes (issue: thumb kinematics study)."""
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.spatial import ConvexHull
+
+from dmocc.cli import main
+from dmocc.thumb_workspace import WorkspaceSettings, compute, rom_limits
+from hand_models import load_hand
+from hand_models.alpha_shape import alpha_shape, circumradii
+from hand_models.generate import THUMB_MODELS
+from hand_models.workspace import frame_point, internal_rotation, rom_grid, tip_cloud
+
+
+def test_alpha_shape_of_a_dense_ball_and_cube_has_their_volume(rng):
+    """Points sampled uniformly in the closed unit ball (volume 4/3 pi) and unit cube: 40 000 in
+    the interior and 15 000 on the boundary (without the boundary samples a hull of random
+    points misses a shell of relative volume ~ N^(-1/2), 2 % here). alpha = 0.3 (several mean
+    spacings): within 2 %, and not above the true volume."""
+    d = rng.standard_normal((55000, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    ball = d * np.concatenate([rng.random(40000) ** (1 / 3), np.ones(15000)])[:, None]
+    v = alpha_shape(ball, 0.3).volume
+    assert v == pytest.approx(4 / 3 * np.pi, rel=0.02) and v <= 4 / 3 * np.pi
+    faces = rng.random((15000, 3))
+    axis = rng.integers(0, 3, 15000)
+    faces[np.arange(15000), axis] = rng.integers(0, 2, 15000)
+    cube = np.vstack([rng.random((40000, 3)), faces])
+    v = alpha_shape(cube, 0.3).volume
+    assert v == pytest.approx(1.0, rel=0.02) and v <= 1.0 + 1e-12
+
+
+def test_alpha_shape_tends_to_the_convex_hull_and_falls_apart_for_small_alpha(rng):
+    """alpha = inf is the convex hull (scipy's ConvexHull volume); a non-convex set (an L of
+    two boxes) is filled in by a large alpha and not by a small one."""
+    pts = rng.random((3000, 3))
+    assert alpha_shape(pts, np.inf).volume == pytest.approx(ConvexHull(pts).volume, rel=1e-12)
+    ell = np.vstack([rng.random((20000, 3)) * [2, 1, 1], rng.random((10000, 3)) * [1, 1, 1] + [0, 1, 0]])
+    v = alpha_shape(ell, 0.2).volume
+    assert 0.94 * 3.0 < v <= 3.0  # random samples: a thin shell is missed
+    assert ConvexHull(ell).volume > 3.4  # the hull fills the notch (3.5 for the exact L)
+    assert alpha_shape(ell, np.inf).volume == pytest.approx(ConvexHull(ell).volume, rel=1e-12)
+    volumes = [alpha_shape(ell, a).volume for a in (0.05, 0.2, 1.0, 100.0)]
+    assert np.all(np.diff(volumes) >= 0)  # growing alpha only adds tetrahedra
+    assert volumes[-1] == pytest.approx(ConvexHull(ell).volume, rel=2e-3)
+    assert alpha_shape(ell, 0.01).volume < 0.1
+
+
+def test_circumradius_of_a_regular_tetrahedron():
+    """Edge a: R = a sqrt(6) / 4."""
+    p = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
+    assert circumradii(p, np.array([[0, 1, 2, 3]]))[0] == pytest.approx(np.sqrt(8) * np.sqrt(6) / 4)
+
+
+def test_alpha_shape_contains_its_inside_and_not_its_outside(rng):
+    ball = rng.standard_normal((20000, 3))
+    ball *= (rng.random(20000) ** (1 / 3) / np.linalg.norm(ball, axis=1))[:, None]
+    shape = alpha_shape(ball, 0.3)
+    assert shape.contains(np.array([[0, 0, 0], [0.5, 0, 0], [1.2, 0, 0], [0, 0, -1.5]])).tolist() == [
+        True, True, False, False]
+    faces = shape.boundary_faces()
+    # the boundary is closed: every edge is shared by an even number of boundary triangles
+    edges = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [0, 2]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert np.all(counts % 2 == 0)
+
+
+@pytest.mark.parametrize("name", THUMB_MODELS)
+def test_thumb_models_load_with_the_right_joints(name):
+    model = load_hand(f"thumb_{name}")
+    kinds = [j.kind for j in model.moving_joints]
+    assert model.nu == 5
+    assert kinds == (["cardan", "cardan", "revolute"] if name == "universal" else ["nino", "nino", "revolute"])
+
+
+def test_tip_cloud_matches_pinocchio_and_the_director_configuration(rng):
+    """The product of exponentials on the director model's axes gives Pinocchio's frame
+    positions and the point of the distal body in Phi's director configuration."""
+    model = load_hand("thumb_variant_3")
+    thetas = rng.uniform(-1, 1, (20, 5))
+    x = tip_cloud(model, thetas, "thumb_tip")
+    body, x0 = frame_point(model, "thumb_tip")
+    b = model.body(body)
+    q0 = model.director_q(model.theta_ref)[12 * b.index:12 * b.index + 12]
+    rho = q0[3:].reshape(3, 3) @ (x0 - q0[:3])  # coefficients of the tip in the directors
+    data = model.pin_model.createData()
+    fid = model.pin_model.getFrameId("thumb_tip")
+    for k, th in enumerate(thetas):
+        pin.framesForwardKinematics(model.pin_model, data, th)
+        np.testing.assert_allclose(x[k], data.oMf[fid].translation, atol=1e-14)
+        q = np.asarray(model.Phi(th)).ravel()[12 * b.index:12 * b.index + 12]
+        np.testing.assert_allclose(x[k], q[:3] + q[3:].reshape(3, 3).T @ rho, atol=1e-14)
+
+
+def test_universal_thumb_has_no_internal_metacarpal_rotation_and_nino_has():
+    """Third Cardan angle of MC1 relative to the trapezium over the maximum RoM (7^5 postures):
+    zero to round-off for the universal joint, not for the nino joint (thesis 2.2)."""
+    for name, expect_zero in (("universal", True), ("base", False)):
+        model = load_hand(f"thumb_{name}")
+        gamma = internal_rotation(model, "thumb_metacarpal", rom_grid(rom_limits(model, "maximum"), 7))
+        if expect_zero:
+            assert np.max(np.abs(gamma)) < 1e-12
+        else:
+            assert np.degrees(np.max(np.abs(gamma))) > 0.1
+
+
+def test_grasp_rom_is_clipped_to_the_maximum_rom():
+    model = load_hand("thumb_base")
+    mx, gr, table = (rom_limits(model, k) for k in ("maximum", "grasp", "grasp_table"))
+    assert np.all(gr[:, 0] >= mx[:, 0]) and np.all(gr[:, 1] <= mx[:, 1])
+    assert np.any(table[:, 0] < mx[:, 0])  # table 2.1: MCP grasp extension beyond the maximum
+    with pytest.raises(ValueError, match="RoM must be"):
+        rom_limits(model, "functional")
+
+
+def test_base_thumb_workspace_is_of_the_thesis_order():
+    """Base model, 13 divisions per DoF as the thesis: maximum-RoM volume a few hundred cm^3
+    (thesis 386), grasp reduction between 60 and 85 % (thesis 74.3); the grasp cloud lies in
+    the maximum shape up to the sampling gap of the grid (the IP step of 80/12 deg on the
+    30 mm distal phalanx alone moves the tip 3.5 mm)."""
+    r = compute(("base",), WorkspaceSettings(), workers=1, progress=lambda s: None)["base"]
+    vmax, vgrasp = r["maximum"]["volume"] * 1e6, r["grasp"]["volume"] * 1e6
+    assert 200 < vmax < 600
+    assert 60 < 100 * (1 - vgrasp / vmax) < 85
+    assert 60 < 100 * (1 - r["grasp"]["table_volume"] * 1e6 / vmax) < 85
+    assert r["maximum"]["grasp_inside_fraction"] > 0.95
+    assert r["maximum"]["grasp_outside_max_distance"] < 3.5e-3
+    assert r["maximum"]["hull_volume"] > r["maximum"]["volume"]
+
+
+def test_thumb_workspace_command_writes_table_report_meshes_and_figures(tmp_path, capsys):
+    out = tmp_path / "tw"
+    assert main(["thumb-workspace", "--out", str(out), "--model", "base", "--model", "universal",
+                 "--divisions", "6", "--workers", "2"]) == 0
+    for f in ("table_2_2.md", "table_2_2.csv", "report.md", "alpha_shapes.npz", "fig_2_7_point_cloud.png",
+              "fig_2_8_alpha_shapes.png"):
+        assert (out / f).stat().st_size > 0, f
+    assert "| universal |" in (out / "table_2_2.md").read_text()
+    meshes = np.load(out / "alpha_shapes.npz")
+    assert meshes["base_maximum_faces"].shape[1] == 3
+    assert main(["thumb-workspace", "--out", str(out), "--model", "nonsense"]) == 2
+    assert "unknown thumb models" in capsys.readouterr().err
+    json.dumps(list(meshes.keys()))

@@ -116,6 +116,23 @@ def _thumb_workspace(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_study(args: argparse.Namespace) -> int:
+    from dmocc.runner import STUDY_DIR, load_study, run_study
+
+    path = Path(args.study)
+    if not path.suffix:
+        path = STUDY_DIR / f"{args.study}.toml"
+    try:
+        study = load_study(path)
+    except (OSError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    rows = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed)
+    failed = [r["task"] for r in rows if not r["success"]]
+    print(f"catalogue: {Path(args.out) / 'catalogue.csv'} ({len(rows)} tasks, {len(failed)} failed)")
+    return 1 if failed else 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from dmocc import bench
 
@@ -123,6 +140,8 @@ def _bench(args: argparse.Namespace) -> int:
         bench.integrator(args.out)
     elif args.which == "thumb":
         bench.thumb(workers=args.workers, out_dir=args.out)
+    elif args.which == "runner":
+        bench.runner(out_dir=args.out)
     else:
         bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
@@ -198,13 +217,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: one per core)")
     p.set_defaults(func=_thumb_workspace)
 
+    p = sub.add_parser("run-study", help="run or resume a study file: many solves on a process pool or Dask",
+                       description="Expand a study file (bundled: dmocc/studies/*.toml, e.g. tip_pinch_friction, "
+                                   "thumb_monte_carlo) into tasks and run them on a local process pool or an existing "
+                                   "Dask cluster. Each task's result directory is written atomically; running the "
+                                   "same command again skips finished tasks. Writes catalogue.csv/.parquet/.png, "
+                                   "study.json (seed, parameters, versions), progress.log and solves.log.")
+    p.add_argument("study", help="study file (.toml) or bundled study name")
+    p.add_argument("--out", required=True, help="study directory (created or resumed)")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: one per core)")
+    p.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--retry-failed", action="store_true", help="run failed tasks again")
+    p.set_defaults(func=_run_study)
+
     p = sub.add_parser("bench", help="run a benchmark and print its figures",
                        description="Benchmarks print speed and accuracy figures (never pass/fail). "
                                    "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand; "
                                    "grasp: solve time per scenario and objective, and IPOPT vs SQP on J0; "
                                    "thumb: the five thumb models of table 2.2, both RoMs, 13^5 points each, and the "
-                                   "volume change due to thinning the clouds.")
-    p.add_argument("which", choices=["integrator", "grasp", "thumb"], help="which benchmark")
+                                   "volume change due to thinning the clouds; runner: speed-up of 2 workers over 1 "
+                                   "on a 10-task study, and the per-task overhead of the Dask path.")
+    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner"], help="which benchmark")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="thumb: processes")
     p.add_argument("--out", help="directory for the plot and the JSON figures")
     p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable)")

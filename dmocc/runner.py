@@ -1,0 +1,429 @@
+"""Studies at scale: many independent solves from one study file, on a local process
+pool or an existing Dask cluster, resumable, with a catalogue.
+
+A study file (TOML) names the kind of task, the base case and what varies::
+
+    name = "tip_pinch_friction"
+    kind = "grasp"                      # or "thumb_workspace"
+    seed = 1                            # for [random] draws
+    scenarios = ["tip_pinch_hard"]      # grasp: bundled names or scenario files
+    objectives = ["J0", "J3"]           # grasp: J1-J4 are warm-started from J0 of the same case
+    [grid]                              # full factorial over scenario keys (dotted: "task.lift")
+    friction = [0.5, 0.7, 0.9]
+    [random]                            # n draws, each key uniform in [low, high]
+    n = 0
+    [solver]                            # IPOPT options for every solve
+    max_iter = 3000
+
+For ``kind = "thumb_workspace"`` the case is a thumb model of
+``hand_models/params/thumb_models.toml`` (``model = "base"``) whose keys
+(``thumb_axes.*``, ``thumb.*``) the grid and the draws change, and the task computes
+the alpha-shape volumes of its maximum and grasp RoM (``divisions``, ``alpha_mm``).
+
+Every task (one case x one objective) writes ``tasks/<id>/`` atomically: it is built
+under a temporary name and renamed when complete, so an interrupted study loses only
+the tasks in flight. Running the same command again skips finished tasks (failed ones
+too, unless ``retry_failed``). Each completed solve appends a line to ``solves.log``.
+``catalogue.csv`` and ``catalogue.parquet`` hold one row per task; ``study.json``
+records the study, the seed, the drawn parameters and the package versions. Local
+workers are spawned with one BLAS thread each, as Dask's workers are, so both paths
+give the same numbers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import itertools
+import multiprocessing
+import json
+import os
+import platform
+import shutil
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+KINDS = ("grasp", "thumb_workspace")
+STUDY_DIR = Path(__file__).parent / "studies"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One point of the study: base (scenario or thumb model), parameter values, and the
+    objectives solved for it (grasp) in order, J0 first."""
+
+    index: int
+    base: str
+    params: dict
+    objectives: tuple[str, ...] = ()
+
+    def task_ids(self, kind: str) -> list[str]:
+        stem = f"{self.index:04d}-{Path(self.base).stem}"
+        return [f"{stem}-{o}" for o in self.objectives] if kind == "grasp" else [stem]
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    kind: str
+    seed: int
+    cases: tuple[Case, ...]
+    solver: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+    source: dict = field(default_factory=dict)
+
+    @property
+    def n_tasks(self) -> int:
+        return sum(len(c.task_ids(self.kind)) for c in self.cases)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a study file and expand its grid and random draws into cases."""
+    path = Path(path)
+    with open(path, "rb") as f:
+        raw = tomllib.load(f)
+    kind = raw.get("kind", "grasp")
+    if kind not in KINDS:
+        raise ValueError(f"study {path}: kind must be one of {KINDS}, not {kind!r}")
+    seed = int(raw.get("seed", 0))
+    grid = raw.get("grid", {})
+    rand = dict(raw.get("random", {}))
+    n_draws = int(rand.pop("n", 0))
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"study {path}: grid.{key} must be a non-empty list")
+    for key, bounds in rand.items():
+        if not (isinstance(bounds, list) and len(bounds) == 2 and bounds[0] <= bounds[1]):
+            raise ValueError(f"study {path}: random.{key} must be [low, high]")
+    points = [dict(zip(grid, values)) for values in itertools.product(*grid.values())] or [{}]
+    if n_draws:
+        rng = np.random.default_rng(seed)
+        draws = [{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in rand.items()} for _ in range(n_draws)]
+        points = [{**p, **d} for p in points for d in draws]
+    if kind == "grasp":
+        bases = raw.get("scenarios") or [raw.get("scenario", "tip_pinch_hard")]
+        objectives = tuple(raw.get("objectives", ["J0"]))
+        bad = [o for o in objectives if o not in ("J0", "J1", "J2", "J3", "J4")]
+        if bad:
+            raise ValueError(f"study {path}: unknown objectives {bad}")
+        objectives = tuple(["J0"] + [o for o in objectives if o != "J0"]) if "J0" in objectives else objectives
+        settings = {}
+    else:
+        bases = [raw.get("model", "base")]
+        objectives = ()
+        settings = {"divisions": int(raw.get("divisions", 13)), "alpha_mm": float(raw.get("alpha_mm", 5.0)),
+                    "resolution_mm": float(raw.get("resolution_mm", 1.25))}
+    cases = tuple(Case(i, b, p, objectives) for i, (b, p) in enumerate(itertools.product(bases, points)))
+    return Study(raw.get("name", path.stem), kind, seed, cases, dict(raw.get("solver", {})), settings, raw)
+
+
+def _versions() -> dict:
+    import casadi
+    import pinocchio
+
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ours = version("dmocc-hand")
+    except PackageNotFoundError:
+        ours = "source"
+    return {"python": platform.python_version(), "numpy": np.__version__, "casadi": casadi.__version__,
+            "pinocchio": pinocchio.__version__, "dmocc-hand": ours}
+
+
+def _set(raw: dict, dotted: str, value) -> None:
+    keys = dotted.split(".")
+    node = raw
+    for k in keys[:-1]:
+        node[k] = dict(node.get(k, {}))
+        node = node[k]
+    node[keys[-1]] = value
+
+
+def _write_atomically(final: Path, fill: Callable[[Path], None]) -> None:
+    tmp = final.parent / f".tmp-{final.name}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    fill(tmp)
+    os.replace(tmp, final)
+
+
+def _log_solve(out: Path, task_id: str, seconds: float) -> None:
+    with open(out / "solves.log", "a") as f:  # one short line per write: atomic with O_APPEND
+        f.write(f"{task_id} {seconds:.3f}\n")
+
+
+def run_case(kind: str, case: Case, out: str, solver: dict, settings: dict, retry_failed: bool = False) -> list[dict]:
+    """Run the unfinished tasks of one case (in a worker process); returns their records."""
+    out = Path(out)
+    return (_grasp_case if kind == "grasp" else _thumb_case)(case, out, solver, settings, retry_failed)
+
+
+def _done(task_dir: Path, retry_failed: bool) -> dict | None:
+    rec = task_dir / "task.json"
+    if not rec.is_file():
+        return None
+    record = json.loads(rec.read_text())
+    if not record["success"] and retry_failed:
+        shutil.rmtree(task_dir)
+        return None
+    return record
+
+
+def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_failed: bool) -> list[dict]:
+    from dmocc.scenario import _from_dict, load
+    from dmocc.solution import GraspSolution
+
+    base = load(case.base)
+    raw = json.loads(json.dumps(base.raw))
+    for key, value in case.params.items():
+        _set(raw, key, value)
+    scenario = _from_dict(raw, base.source)
+    records, problem, j0 = [], None, None
+    for task_id, objective in zip(case.task_ids("grasp"), case.objectives):
+        task_dir = out / "tasks" / task_id
+        record = _done(task_dir, retry_failed)
+        if record is None:
+            if problem is None:
+                problem = scenario.problem()
+            t0 = time.perf_counter()
+            guess = j0 if (objective != "J0" and j0 is not None and j0.success) else None
+            sol = problem.solve(objective, initial_guess=guess, options=solver or None)
+            sol.info["quality"] = problem.quality_at_closure(sol)
+            elapsed = time.perf_counter() - t0
+            record = {"task": task_id, "kind": "grasp", "case": case.index, "base": case.base, "params": case.params,
+                      "objective": objective, "success": bool(sol.success), "status": sol.status,
+                      "iterations": sol.iterations, "solve_time": sol.solve_time, "wall_time": elapsed,
+                      "warm_start": guess is not None, "max_violation": sol.max_violation,
+                      **{f"J{i}": sol.objectives[f"J{i}"] for i in range(1, 5)},
+                      "T_k": sol.durations[0], "T_m": sol.durations[1],
+                      **{k: float(v) for k, v in sol.info["quality"].items()}}
+
+            def fill(tmp, sol=sol, record=record):
+                sol.save(tmp / "solution")
+                (tmp / "task.json").write_text(json.dumps(record, indent=1, default=float))
+
+            _write_atomically(task_dir, fill)
+            _log_solve(out, task_id, elapsed)
+        if objective == "J0":
+            j0 = GraspSolution.load(task_dir / "solution") if record["success"] else None
+        records.append(record)
+    return records
+
+
+def _thumb_case(case: Case, out: Path, solver: dict, settings: dict, retry_failed: bool) -> list[dict]:
+    import tempfile
+
+    from dmocc.thumb_workspace import rom_limits
+    from hand_models import load_hand
+    from hand_models.alpha_shape import alpha_shape
+    from hand_models.generate import thumb_model_params, urdf_from_params
+    from hand_models.workspace import rom_grid, tip_cloud
+
+    (task_id,) = case.task_ids("thumb_workspace")
+    task_dir = out / "tasks" / task_id
+    record = _done(task_dir, retry_failed)
+    if record is not None:
+        return [record]
+    t0 = time.perf_counter()
+    params = thumb_model_params(case.base)
+    for key, value in case.params.items():
+        _set(params, key, value)
+    params["hand"]["name"] = f"thumb_{task_id}"
+    urdf = urdf_from_params(params)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "thumb.urdf"
+        path.write_text(urdf)
+        model = load_hand(path)
+    alpha, res = settings["alpha_mm"] * 1e-3, settings["resolution_mm"] * 1e-3 or None
+    volumes = {}
+    for rom in ("maximum", "grasp"):
+        cloud = tip_cloud(model, rom_grid(rom_limits(model, rom), settings["divisions"]), "thumb_tip")
+        volumes[rom] = alpha_shape(cloud, alpha, res).volume * 1e6
+    elapsed = time.perf_counter() - t0
+    record = {"task": task_id, "kind": "thumb_workspace", "case": case.index, "base": case.base,
+              "params": case.params, "success": True, "status": "computed", "wall_time": elapsed,
+              "volume_max_cm3": volumes["maximum"], "volume_grasp_cm3": volumes["grasp"],
+              "reduction_percent": 100 * (1 - volumes["grasp"] / volumes["maximum"])}
+
+    def fill(tmp):
+        (tmp / "thumb.urdf").write_text(urdf)
+        (tmp / "task.json").write_text(json.dumps(record, indent=1))
+
+    _write_atomically(task_dir, fill)
+    _log_solve(out, task_id, elapsed)
+    return [record]
+
+
+class _Progress:
+    """Tasks done / running / failed with an ETA, to the terminal and ``progress.log``."""
+
+    def __init__(self, out: Path, total: int, already: int, workers: int, echo: Callable[[str], None]):
+        self.total, self.done, self.failed = total, already, 0
+        self.workers, self.t0, self.new = workers, time.perf_counter(), 0
+        self.log = open(out / "progress.log", "a")
+        self.echo = echo
+        self.say(f"{total} tasks, {already} already done, {workers} workers")
+
+    def say(self, text: str) -> None:
+        line = f"{time.strftime('%H:%M:%S')} {text}"
+        self.echo(line)
+        self.log.write(line + "\n")
+        self.log.flush()
+
+    def update(self, records: list[dict]) -> None:
+        """Count the newly finished ``records`` of a case."""
+        self.done += len(records)
+        self.failed += sum(not r["success"] for r in records)
+        self.new += len(records)
+        elapsed = time.perf_counter() - self.t0
+        left = self.total - self.done
+        eta = elapsed / self.new * left if self.new else float("nan")
+        running = min(self.workers, left)
+        self.say(f"done {self.done}/{self.total}, running {running}, failed {self.failed}, "
+                 f"elapsed {elapsed:.0f} s, ETA {eta:.0f} s")
+
+    def close(self) -> None:
+        self.log.close()
+
+
+def run_study(study: Study | str | Path, out: str | Path, workers: int | None = None, scheduler: str | None = None,
+              retry_failed: bool = False, echo: Callable[[str], None] = print) -> list[dict]:
+    """Run (or resume) a study into ``out`` on a local process pool of ``workers`` processes,
+    or on the Dask cluster at ``scheduler`` (``tcp://host:port``). Returns the catalogue rows."""
+    if not isinstance(study, Study):
+        study = load_study(study)
+    out = Path(out)
+    (out / "tasks").mkdir(parents=True, exist_ok=True)
+    for stale in (out / "tasks").glob(".tmp-*"):  # tasks that were in flight when a run was killed
+        shutil.rmtree(stale, ignore_errors=True)
+    meta = {"name": study.name, "kind": study.kind, "seed": study.seed, "study": study.source,
+            "cases": [{"index": c.index, "base": c.base, "params": c.params, "tasks": c.task_ids(study.kind)}
+                      for c in study.cases], "versions": _versions()}
+    (out / "study.json").write_text(json.dumps(meta, indent=1))
+    finished = {t for c in study.cases for t in c.task_ids(study.kind)
+                if _finished(out / "tasks" / t, retry_failed)}
+    todo = [c for c in study.cases if any(t not in finished for t in c.task_ids(study.kind))]
+    workers = workers or os.cpu_count() or 1
+    progress = _Progress(out, study.n_tasks, len(finished), workers, echo)
+    args = (study.kind, str(out), study.solver, study.settings, retry_failed)
+    try:
+        if scheduler:
+            _run_dask(todo, args, scheduler, progress, finished)
+        elif todo:
+            with _single_threaded(), ProcessPoolExecutor(max_workers=workers,
+                                                          mp_context=multiprocessing.get_context("spawn")) as pool:
+                from concurrent.futures import as_completed
+
+                futures = [pool.submit(run_case, study.kind, c, *args[1:]) for c in todo]
+                for fut in as_completed(futures):
+                    progress.update([r for r in fut.result() if r["task"] not in finished])
+    finally:
+        progress.close()
+    return write_catalogue(study, out)
+
+
+# One BLAS/OpenMP thread per worker, as Dask's nanny sets for its workers: no
+# oversubscription, and the same floating-point sums (so the same numbers) on both paths.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _single_threaded():
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _finished(task_dir: Path, retry_failed: bool) -> bool:
+    rec = task_dir / "task.json"
+    return rec.is_file() and (not retry_failed or json.loads(rec.read_text())["success"])
+
+
+def _run_dask(todo: list[Case], args: tuple, scheduler: str, progress: _Progress, finished: set) -> None:
+    from distributed import Client, as_completed
+
+    with Client(scheduler, timeout=30) as client:
+        progress.say(f"Dask scheduler {scheduler}: {len(client.scheduler_info()['workers'])} workers")
+        futures = [client.submit(run_case, args[0], c, *args[1:], pure=False, key=f"case-{c.index}") for c in todo]
+        for fut in as_completed(futures):
+            progress.update([r for r in fut.result() if r["task"] not in finished])
+
+
+def write_catalogue(study: Study, out: Path) -> list[dict]:
+    """``catalogue.csv`` and ``catalogue.parquet`` (one row per task, parameters flattened
+    into columns ``param.<key>``) and ``catalogue.png``, from the task records on disk."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = []
+    for case in study.cases:
+        for task_id in case.task_ids(study.kind):
+            rec_file = out / "tasks" / task_id / "task.json"
+            if not rec_file.is_file():
+                continue
+            rec = json.loads(rec_file.read_text())
+            row = {k: v for k, v in rec.items() if k != "params"}
+            row.update({f"param.{k}": v for k, v in rec["params"].items()})
+            row["result"] = str(Path("tasks") / task_id)
+            rows.append(row)
+    if not rows:
+        return rows
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    with open(out / "catalogue.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    table = pa.table({c: [r.get(c) for r in rows] for c in columns})
+    pq.write_table(table, out / "catalogue.parquet")
+    _plot(study, rows, out)
+    return rows
+
+
+def _plot(study: Study, rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    params = sorted({k for r in rows for k in r if k.startswith("param.")})
+    if study.kind == "thumb_workspace":
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+        for ax, key, label in ((axes[0], "volume_max_cm3", "maximum RoM"), (axes[1], "volume_grasp_cm3", "grasp RoM")):
+            ax.hist([r[key] for r in rows], bins=max(5, len(rows) // 4), color="tab:blue")
+            ax.set_xlabel(f"alpha-shape volume, {label} (cm^3)")
+            ax.set_ylabel("thumb models")
+        fig.suptitle(f"{study.name}: workspace volumes of {len(rows)} thumb variants")
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+        x_key = params[0] if params else None
+        for obj in sorted({r["objective"] for r in rows}):
+            sub = [r for r in rows if r["objective"] == obj]
+            x = [r[x_key] if x_key else r["case"] for r in sub]
+            value_key = "J1" if obj == "J0" else obj
+            axes[0].plot(x, [r[value_key] for r in sub], "o", label=f"{obj}: {value_key}")
+            axes[1].plot(x, [r["solve_time"] for r in sub], "o", label=obj)
+        for ax, ylabel in ((axes[0], "objective value"), (axes[1], "solve time (s)")):
+            ax.set_xlabel(x_key.removeprefix("param.") if x_key else "case")
+            ax.set_ylabel(ylabel)
+            ax.set_yscale("log")
+            ax.legend()
+        fig.suptitle(f"{study.name}: {len(rows)} tasks")
+    fig.tight_layout()
+    fig.savefig(out / "catalogue.png", dpi=120)
+    plt.close(fig)

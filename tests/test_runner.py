@@ -1,0 +1,121 @@
+"""Studies at scale: the same study on a Dask cluster and on the local pool, resuming a
+killed study, and the thumb Monte-Carlo through the same runner."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from dmocc.runner import STUDY_DIR, load_study, run_study
+
+STUDY = """
+name = "friction_sweep"
+kind = "grasp"
+seed = 0
+scenarios = ["tip_pinch_hard"]
+objectives = ["J0", "J1"]
+[grid]
+friction = [0.7, 0.9]
+"""
+
+
+@pytest.fixture(scope="module")
+def study_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("study") / "friction_sweep.toml"
+    path.write_text(STUDY)
+    return path
+
+
+def _catalogue(path):
+    with open(path / "catalogue.csv") as f:
+        return {row["task"]: row for row in csv.DictReader(f)}
+
+
+@pytest.fixture(scope="module")
+def resumed(study_file, tmp_path_factory):
+    """Run the study with one local worker in a subprocess, kill it once its first case is
+    written, and run the same command again."""
+    out = tmp_path_factory.mktemp("resumed")
+    cmd = [sys.executable, "-m", "dmocc.cli", "run-study", str(study_file), "--out", str(out), "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (out / "tasks" / "0000-tip_pinch_hard-J1" / "task.json").exists():
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = sorted(p.name for p in (out / "tasks").iterdir() if (p / "task.json").exists())
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    return out, before
+
+
+def test_killed_study_resumes_without_redoing_finished_tasks(resumed):
+    out, before = resumed
+    assert {"0000-tip_pinch_hard-J0", "0000-tip_pinch_hard-J1"} <= set(before)
+    assert len(before) < 4
+    solves = Counter(line.split()[0] for line in (out / "solves.log").read_text().splitlines())
+    assert set(solves) == {f"{i:04d}-tip_pinch_hard-{o}" for i in range(2) for o in ("J0", "J1")}
+    assert max(solves.values()) == 1, solves  # nothing was solved twice
+    assert not list((out / "tasks").glob(".tmp-*"))
+    log = (out / "progress.log").read_text()
+    assert f"4 tasks, {len(before)} already done" in log and "ETA" in log
+
+
+def test_dask_cluster_and_local_pool_give_the_same_catalogue(study_file, resumed, tmp_path):
+    from distributed import LocalCluster
+
+    out_pool, _ = resumed
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        run_study(study_file, tmp_path, scheduler=cluster.scheduler_address, echo=lambda s: None)
+    pool, dask = _catalogue(out_pool), _catalogue(tmp_path)
+    assert pool.keys() == dask.keys() and len(pool) == 4
+    for task, row in pool.items():
+        assert row["success"] == dask[task]["success"] == "True"
+        for key in ("J1", "J2", "J3", "J4", "T_k", "T_m"):
+            assert float(row[key]) == pytest.approx(float(dask[task][key]), rel=1e-6, abs=1e-10), (task, key)
+        assert row["warm_start"] == ("True" if task.endswith("J1") else "False")
+    # J1 (contact points at the centroid) does not depend on friction much, but each case has its own mu
+    assert sorted(float(r["param.friction"]) for r in pool.values()) == [0.7, 0.7, 0.9, 0.9]
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "catalogue.parquet")
+    assert table.num_rows == 4 and "param.friction" in table.column_names
+    meta = json.loads((tmp_path / "study.json").read_text())
+    assert meta["seed"] == 0 and "casadi" in meta["versions"] and len(meta["cases"]) == 2
+    assert (tmp_path / "catalogue.png").stat().st_size > 0
+
+
+def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(tmp_path):
+    a, b = load_study(STUDY_DIR / "thumb_monte_carlo.toml"), load_study(STUDY_DIR / "thumb_monte_carlo.toml")
+    assert [c.params for c in a.cases] == [c.params for c in b.cases] and len(a.cases) == 24
+    lo, hi = 75.0, 97.0
+    draws = [c.params["thumb_axes.cmc_aa_angle_to_mc1"] for c in a.cases]
+    assert lo <= min(draws) and max(draws) <= hi and np.std(draws) > 3
+    small = tmp_path / "mc.toml"
+    small.write_text((STUDY_DIR / "thumb_monte_carlo.toml").read_text()
+                     .replace("n = 24", "n = 4").replace("divisions = 9", "divisions = 6"))
+    rows = run_study(small, tmp_path / "out", workers=2, echo=lambda s: None)
+    assert len(rows) == 4 and all(r["success"] for r in rows)
+    vols = [r["volume_max_cm3"] for r in rows]
+    assert len(set(vols)) == 4 and all(100 < v < 600 for v in vols)  # the anatomy changes the workspace
+    assert (tmp_path / "out" / "tasks" / rows[0]["task"] / "thumb.urdf").is_file()
+    assert (tmp_path / "out" / "catalogue.png").stat().st_size > 0
+
+
+def test_bad_study_files_are_refused(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('kind = "grasp"\nobjectives = ["J9"]\n')
+    with pytest.raises(ValueError, match="unknown objectives"):
+        load_study(bad)
+    bad.write_text('kind = "fly"\n')
+    with pytest.raises(ValueError, match="kind must be one of"):
+        load_study(bad)
+    bad.write_text('kind = "grasp"\n[random]\nn = 2\nfriction = [0.9, 0.1]\n')
+    with pytest.raises(ValueError, match=r"random.friction must be \[low, high\]"):
+        load_study(bad)

@@ -172,3 +172,41 @@ def thumb(workers: int = 2, out_dir: str | Path | None = None) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         (out / "thumb_benchmark.json").write_text(json.dumps(report, indent=2))
     return report
+
+
+def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
+    """A 10-task study (thumb Monte-Carlo draws, 9^5 postures each) with 1 and 2 local
+    workers and on a 2-worker Dask ``LocalCluster``: the speed-up of 2 workers over 1 and
+    the per-task overhead of the Dask path over the local pool (cluster start-up apart)."""
+    import tempfile
+
+    from distributed import LocalCluster
+
+    from dmocc.runner import STUDY_DIR, run_study
+
+    text = (STUDY_DIR / "thumb_monte_carlo.toml").read_text().replace("n = 24", f"n = {n_tasks}")
+    times = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        study = Path(tmp) / "bench.toml"
+        study.write_text(text)
+        for label, kwargs in (("pool_1", {"workers": 1}), ("pool_2", {"workers": 2})):
+            t0 = time.perf_counter()
+            run_study(study, Path(tmp) / label, echo=lambda s: None, **kwargs)
+            times[label] = time.perf_counter() - t0
+            print(f"  {label}: {times[label]:.1f} s for {n_tasks} tasks", flush=True)
+        t0 = time.perf_counter()
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+            times["dask_startup"] = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            run_study(study, Path(tmp) / "dask", scheduler=cluster.scheduler_address, echo=lambda s: None)
+            times["dask_2"] = time.perf_counter() - t1
+        print(f"  dask_2: {times['dask_2']:.1f} s (cluster start-up {times['dask_startup']:.1f} s)", flush=True)
+    report = {**times, "n_tasks": n_tasks, "speedup_2_over_1": times["pool_1"] / times["pool_2"],
+              "dask_overhead_per_task_s": (times["dask_2"] - times["pool_2"]) / n_tasks}
+    print(f"  speed-up of 2 workers over 1: {report['speedup_2_over_1']:.2f}x; Dask path overhead per task "
+          f"{report['dask_overhead_per_task_s'] * 1e3:+.0f} ms against the local pool")
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "runner_benchmark.json").write_text(json.dumps(report, indent=2))
+    return report

@@ -8,6 +8,8 @@ Optimal control (thesis 4.4-5)
     MathematicalProgram            -- variables, grouped constraints, costs, solve -> result
     GraspProblem, GraspSolution    -- the hybrid grasping OCP and its saved solution
     scenarios.load, run_study      -- bundled scenarios; J0..J4 studies with tables and figures
+Seeing results
+    view, export_html              -- meshcat viewer on loopback; self-contained HTML animation
 Checks and benchmarks
     check_hand -- verify a director model against Pinocchio
     bench      -- ``dmocc bench ...`` figures
@@ -24,9 +26,10 @@ from dmocc import scenario as scenarios
 from dmocc.grasp import GraspProblem
 from dmocc.solution import GraspSolution
 from dmocc.study import run_study
+from dmocc.viewer import export_html, view
 
 __all__ = [
     "hand_mechanics", "object_mechanics", "Contact", "make_contact", "contact_constraints",
     "simulate", "Trajectory", "StepConvergenceError", "check_hand",
-    "MathematicalProgram", "GraspProblem", "GraspSolution", "scenarios", "run_study",
+    "MathematicalProgram", "GraspProblem", "GraspSolution", "scenarios", "run_study", "view", "export_html",
 ]

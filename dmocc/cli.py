@@ -10,8 +10,11 @@ Run ``dmocc COMMAND --help`` for each command's options.
 from __future__ import annotations
 
 import argparse
+
 import json
 import sys
+
+import numpy as np
 from pathlib import Path
 
 
@@ -116,6 +119,56 @@ def _thumb_workspace(args: argparse.Namespace) -> int:
     return 0
 
 
+def _motion(args: argparse.Namespace):
+    from dmocc.viewer import motion_from_solution, motion_from_trajectory
+    from hand_models import load_hand
+
+    if args.urdf:
+        data = np.load(args.source)
+        if "theta" not in data or "t" not in data:
+            raise ValueError(f"{args.source}: a trajectory file needs arrays 't' and 'theta'")
+        return motion_from_trajectory(load_hand(args.urdf), data["t"], data["theta"], title=Path(args.source).stem)
+    return motion_from_solution(args.source)
+
+
+def _view(args: argparse.Namespace) -> int:
+    from dmocc.viewer import view
+
+    try:
+        motion = _motion(args)
+    except (OSError, ValueError, KeyError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    view(motion, duration=args.duration)
+    return 0
+
+
+def _export_html(args: argparse.Namespace) -> int:
+    from dmocc.viewer import export_html
+
+    try:
+        motion = _motion(args)
+    except (OSError, ValueError, KeyError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    size = export_html(motion, args.output, duration=args.duration)
+    print(f"wrote {args.output}: {size / 1e6:.2f} MB, opens from file:// without network")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from dmocc.plots import plot_directory
+
+    try:
+        written = plot_directory(args.source)
+    except (OSError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
 def _run_study(args: argparse.Namespace) -> int:
     from dmocc.runner import STUDY_DIR, load_study, run_study
 
@@ -216,6 +269,28 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 1.25 = alpha/4: -0.5 %% in volume, 3x faster; 0 keeps every point)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: one per core)")
     p.set_defaults(func=_thumb_workspace)
+
+    for name, func, text in (("view", _view, "serve a motion in a meshcat viewer on 127.0.0.1 until Ctrl-C"),
+                             ("export-html", _export_html, "write a motion as one self-contained HTML animation")):
+        p = sub.add_parser(name, help=text,
+                           description=f"{text[0].upper()}{text[1:]}. SOURCE is a solution directory (dmocc solve / "
+                                       "study), or with --urdf a .npz trajectory with arrays 't' (s) and 'theta' "
+                                       "(Pinocchio configurations, one row per time), e.g. from dmocc.simulate. The "
+                                       "hand, the object, contact points, force arrows (3 cm = largest force) and "
+                                       "friction cones are drawn, with the phase, node and time in a label.")
+        p.add_argument("source", help="solution directory, or trajectory .npz with --urdf")
+        p.add_argument("--urdf", help="hand (bundled name or URDF path) for a trajectory file")
+        p.add_argument("--duration", type=float, default=6.0, help="playback length in seconds (default 6)")
+        if name == "export-html":
+            p.add_argument("-o", "--output", required=True, help="HTML file to write")
+        p.set_defaults(func=func)
+
+    p = sub.add_parser("plot", help="write the figures of a solution or study directory (PNG and SVG)",
+                       description="Figures with matplotlib: for a solution, joint torques (thumb CMC, finger MCP), "
+                                   "contact forces and contact points; for a study directory, the same per objective "
+                                   "side by side plus the Q1/Q2 bars (thesis fig. 5.18).")
+    p.add_argument("source", help="solution or study directory")
+    p.set_defaults(func=_plot)
 
     p = sub.add_parser("run-study", help="run or resume a study file: many solves on a process pool or Dask",
                        description="Expand a study file (bundled: dmocc/studies/*.toml, e.g. tip_pinch_friction, "

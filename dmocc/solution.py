@@ -67,6 +67,8 @@ class GraspSolution:
         sol.info = {"hand": problem.scenario.hand, "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
                     "contacts": [c.body for c in problem.scenario.contacts],
+                    "object": dict(problem.scenario.object), "faces": list(problem.faces),
+                    "friction": problem.scenario.friction,
                     "joint_names": problem.joint_names, "problem_size": problem.problem_size(),
                     "build_time": problem.build_time, "versions": _versions()}
         return sol

@@ -1,0 +1,361 @@
+"""Seeing motions: a meshcat viewer on loopback and self-contained HTML animations.
+
+A :class:`Motion` is what is drawn: a hand model and its joint trajectory, and
+optionally an object, contact points on digits and object, contact forces and the
+phase of a grasp. ``motion_from_solution`` builds one from a saved OCP solution,
+``motion_from_trajectory`` from any URDF model and joint trajectory (a ``simulate``
+result, a synergy posture sweep). ``view`` serves it in the browser (meshcat's own
+controls play, pause and scrub the animation); ``export_html`` writes one HTML file
+that opens from ``file://`` with no network.
+
+Drawn: the hand's collision geometry (cylinders and boxes of the generated hands,
+the URDF's meshes where it has them), the object, contact points (red on the digit,
+blue on the object), contact force arrows (force of digit on object, ending at the
+contact point; 3 cm for the largest force of the motion) and friction cones of
+half-angle atan(mu) on the digit side, and a label with the phase, node and time.
+Between OCP nodes the motion is interpolated (joint angles with ``pin.interpolate``,
+the object on SE(3)); the animation runs in slow motion, its factor in the label.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from hand_models.model import HandModel
+from hand_models.rotations import exp_so3, log_so3
+
+SKIN = [0.93, 0.78, 0.67, 1.0]
+# The default camera looks from (x, y, z) = (0.3, -0.3, 0.17) m (meshcat's Y-up (0.3, 0.17, 0.3));
+# labels face it: width along (1, 1, 0), normal along (1, -1, 0), height along z.
+_LABEL_ROTATION = np.column_stack([[1 / np.sqrt(2), 1 / np.sqrt(2), 0], [1 / np.sqrt(2), -1 / np.sqrt(2), 0],
+                                   [0, 0, 1.0]]) @ np.diag([-1.0, 1.0, -1.0])
+ARROW_LENGTH = 0.03  # m, the largest contact force of a motion
+CONE_HEIGHT = 0.012  # m
+
+
+@dataclass
+class Motion:
+    """A motion to draw. Arrays are node-first: ``times`` (n,), ``thetas`` (n, nq) Pinocchio
+    configurations; with an object, ``q_obj`` (n, 12) director configurations; with
+    contacts, ``contact_bodies`` (n_c names), their coefficients on the digit ``rho`` and on
+    the object ``rho_obj`` (n_c, 3), ``forces`` (n, n_c, 3, N, zero where open) and
+    ``closed`` (n, bool). ``phases`` names each node's phase."""
+
+    model: HandModel
+    times: np.ndarray
+    thetas: np.ndarray
+    title: str = ""
+    phases: list[str] | None = None
+    obj: object | None = None
+    q_obj: np.ndarray | None = None
+    contact_bodies: list[str] | None = None
+    rho: np.ndarray | None = None
+    rho_obj: np.ndarray | None = None
+    forces: np.ndarray | None = None
+    closed: np.ndarray | None = None
+    mu: float = 0.0
+
+    def __post_init__(self):
+        self.times = np.asarray(self.times, float)
+        self.thetas = np.atleast_2d(np.asarray(self.thetas, float))
+        n = len(self.times)
+        if self.thetas.shape != (n, self.model.pin_model.nq):
+            raise ValueError(f"thetas must be ({n}, {self.model.pin_model.nq}) for {self.model.name}, "
+                             f"got {self.thetas.shape}")
+        if not (np.all(np.isfinite(self.times)) and np.all(np.isfinite(self.thetas))):
+            raise ValueError("the motion contains NaN or inf")
+        if n > 1 and np.any(np.diff(self.times) <= 0):
+            raise ValueError("times must increase")
+        if self.phases is None:
+            self.phases = ["motion"] * n
+
+
+def motion_from_trajectory(model: HandModel, times, thetas, title: str = "") -> Motion:
+    """A hand-only motion: any model and joint trajectory (e.g. ``simulate(...).theta``)."""
+    return Motion(model, times, thetas, title=title or model.name)
+
+
+def motion_from_solution(solution) -> Motion:
+    """The motion of a grasp solution (a :class:`GraspSolution` or its directory)."""
+    from dmocc.scenario import load, object_from_spec
+    from dmocc.solution import GraspSolution
+    from hand_models import load_hand
+
+    sol = solution if isinstance(solution, GraspSolution) else GraspSolution.load(solution)
+    info = sol.info
+    spec = info.get("object") or load(sol.scenario).object
+    model = load_hand(info.get("hand") or load(sol.scenario).hand)
+    nk, nm = info["N_k"], info["N_m"]
+    n = nk + nm + 1
+    forces = np.zeros((n, info["n_c"], 3))
+    forces[nk:] = sol.derived["contact_force"]
+    closed = np.arange(n) >= nk
+    phases = ["reaching"] * nk + ["closure"] + ["manipulation"] * nm
+    mu = info.get("friction")
+    if mu is None:
+        mu = load(sol.scenario).friction
+    return Motion(model, sol.derived["t"], sol.variables["theta"],
+                  title=f"{sol.scenario} {sol.objective} ({'solved' if sol.success else 'FAILED: ' + sol.status})",
+                  phases=phases, obj=object_from_spec(spec), q_obj=sol.derived["q_obj"],
+                  contact_bodies=list(info["contacts"]), rho=np.asarray(sol.variables["rho"]).reshape(-1, 3),
+                  rho_obj=np.asarray(sol.variables["rho_obj"]).reshape(-1, 3), forces=forces, closed=closed,
+                  mu=float(mu))
+
+
+# ---------------------------------------------------------------------- sampling
+def _frames(motion: Motion, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform frame times over the motion and, per frame, the index of the node before it."""
+    t = motion.times
+    if len(t) == 1:
+        return t.copy(), np.zeros(1, int)
+    ft = np.linspace(t[0], t[-1], n_frames)
+    return ft, np.clip(np.searchsorted(t, ft, side="right") - 1, 0, len(t) - 2)
+
+
+def _interp_theta(model: HandModel, motion: Motion, ft: np.ndarray, k: np.ndarray) -> np.ndarray:
+    t, th = motion.times, motion.thetas
+    if len(t) == 1:
+        return th.copy()
+    s = (ft - t[k]) / (t[k + 1] - t[k])
+    return np.array([pin.interpolate(model.pin_model, th[i], th[i + 1], si) for i, si in zip(k, s)])
+
+
+def _se3(q_obj: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = q_obj[:3]
+    D = q_obj[3:].reshape(3, 3).T
+    u, _, vt = np.linalg.svd(D)
+    T[:3, :3] = u @ vt
+    return T
+
+
+def _interp_object(motion: Motion, ft: np.ndarray, k: np.ndarray) -> np.ndarray:
+    t, q = motion.times, motion.q_obj
+    if len(t) == 1:
+        return np.array([_se3(q[0])])
+    out = []
+    for i, f in zip(k, ft):
+        s = (f - t[i]) / (t[i + 1] - t[i])
+        a, b = _se3(q[i]), _se3(q[i + 1])
+        T = np.eye(4)
+        T[:3, :3] = a[:3, :3] @ exp_so3(s * log_so3(a[:3, :3].T @ b[:3, :3]))
+        T[:3, 3] = (1 - s) * a[:3, 3] + s * b[:3, 3]
+        out.append(T)
+    return np.array(out)
+
+
+def _body_frames(model: HandModel, theta: np.ndarray, names: list[str]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(phi, D) of the named bodies: centre of mass and directors (thesis eq. 2.1)."""
+    data = model.pin_model.createData()
+    pin.forwardKinematics(model.pin_model, data, theta)
+    out = []
+    for name in names:
+        b = model.body(name)
+        oMi = data.oMi[b.pin_joint]
+        out.append((oMi.rotation @ b.com + oMi.translation, oMi.rotation @ b.principal_axes))
+    return out
+
+
+def _rotation_y_to(v: np.ndarray) -> np.ndarray:
+    """A rotation taking the y axis (meshcat's cylinder axis) to ``v``."""
+    v = np.asarray(v, float)
+    n = np.linalg.norm(v)
+    if n < 1e-15:
+        return np.eye(3)
+    y = v / n
+    a = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
+    x = np.cross(y, a)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+def _tf(R=np.eye(3), p=np.zeros(3)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def _scale(node, value) -> None:
+    """Scale a node in an animation frame (meshcat animates the ``scale`` property)."""
+    if hasattr(node, "current_frame"):
+        node.set_property("scale", "vector3", list(map(float, value)))
+
+
+def _label_png(text: str) -> bytes:
+    from PIL import Image, ImageDraw, ImageFont
+
+    font = ImageFont.load_default(size=28) if hasattr(ImageFont, "load_default") else None
+    img = Image.new("RGBA", (1200, 48), (255, 255, 255, 225))
+    ImageDraw.Draw(img).text((10, 8), text, fill=(20, 20, 40, 255), font=font)
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------------- scene
+def build_scene(vis, motion: Motion, duration: float = 6.0, fps: int = 30) -> dict:
+    """Draw ``motion`` into the meshcat visualizer ``vis`` and attach its animation
+    (``duration`` s of playback). Returns counts of what was drawn."""
+    import meshcat.animation
+    import meshcat.geometry as g
+    from pinocchio.visualize import MeshcatVisualizer
+
+    model = motion.model
+    geom = model.pin_geometry
+    has_meshes = any(go.meshPath for go in geom.geometryObjects)
+    n_frames = max(2, int(round(duration * fps))) if len(motion.times) > 1 else 1
+    ft, k = _frames(motion, n_frames)
+    thetas = _interp_theta(model, motion, ft, k)
+    # centre the scene on the object (or the hand) so that meshcat's orbit target is on it
+    if motion.q_obj is not None:
+        centre = motion.q_obj[0, :3].copy()
+    else:
+        data = model.pin_model.createData()
+        pin.forwardKinematics(model.pin_model, data, motion.thetas[0])
+        centre = np.mean([data.oMi[b.pin_joint].translation for b in model.bodies], axis=0)
+    root = vis["dmocc"]
+    root.delete()
+    vis["/Grid"].set_property("visible", False)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.3, 0.17, 0.3])
+    root.set_transform(_tf(p=-centre))
+    viz = MeshcatVisualizer(model.pin_model, None, geom)
+    viz.initViewer(viewer=root)
+    viz.loadViewerModel(rootNodeName="hand", visual_color=None if has_meshes else SKIN)
+    counts = {"hand_geometries": len(geom.geometryObjects), "frames": n_frames}
+
+    obj_T = _interp_object(motion, ft, k) if motion.q_obj is not None else None
+    if motion.obj is not None:
+        o = motion.obj
+        material = g.MeshLambertMaterial(color=0x3a7bd5, opacity=0.85, transparent=True)
+        if hasattr(o, "half_extents"):
+            shape, inner = g.Box(2 * np.asarray(o.half_extents)), np.eye(4)
+        elif hasattr(o, "half_length"):
+            shape = g.Cylinder(2 * o.half_length, o.radius)
+            inner = _tf(R=np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))  # meshcat's y axis onto d3
+        else:
+            shape, inner = g.Sphere(o.radius), np.eye(4)
+        root["object/shape"].set_object(shape, material)
+        root["object/shape"].set_transform(inner)
+        root["object"].set_transform(obj_T[0])
+    nc = len(motion.contact_bodies or [])
+    scale = 0.0
+    if nc:
+        fmax = float(np.max(np.linalg.norm(motion.forces, axis=2))) if motion.forces is not None else 0.0
+        scale = ARROW_LENGTH / fmax if fmax > 0 else 0.0
+        half_angle = np.arctan(motion.mu) if motion.mu > 0 else 0.0
+        for c in range(nc):
+            root[f"contacts/digit_{c}"].set_object(g.Sphere(0.002), g.MeshLambertMaterial(color=0xd62728))
+            root[f"contacts/object_{c}"].set_object(g.Sphere(0.0016), g.MeshLambertMaterial(color=0x1f3fbf))
+            shaft = root[f"contacts/force_{c}/arrow/shaft"]
+            shaft.set_object(g.Cylinder(1.0, 0.0006), g.MeshLambertMaterial(color=0xffb000))
+            shaft.set_transform(_tf(p=[0, 0.5, 0]))
+            if half_angle > 0:
+                r = CONE_HEIGHT * np.tan(half_angle)
+                cone = root[f"contacts/force_{c}/cone"]
+                cone.set_object(g.Cylinder(CONE_HEIGHT, radiusTop=r, radiusBottom=0.0),
+                                g.MeshLambertMaterial(color=0x2ca02c, opacity=0.25, transparent=True))
+                cone.set_transform(_tf(p=[0, CONE_HEIGHT / 2, 0]))
+        counts["contacts"] = nc
+    # labels: one textured plate per node, shown while the animation is nearest to it
+    slow = (duration / (motion.times[-1] - motion.times[0])) if len(motion.times) > 1 else 1.0
+    nearest = np.array([int(np.argmin(np.abs(motion.times - f))) for f in ft])
+    for i, (phase, t) in enumerate(zip(motion.phases, motion.times)):
+        text = f"{motion.title}: {phase}, node {i}/{len(motion.times) - 1}, t = {t:.3f} s"
+        if len(motion.times) > 1:
+            text += f" ({slow:.0f}x slower)"
+        tex = g.ImageTexture(image=g.PngImage(_label_png(text)))
+        root[f"labels/node_{i}"].set_object(g.Box([0.25, 1e-5, 0.01]), g.MeshBasicMaterial(map=tex))
+        root[f"labels/node_{i}"].set_transform(_tf(R=_LABEL_ROTATION, p=centre + [0.0, 0.0, 0.13]))
+    counts["labels"] = len(motion.times)
+
+    def place(frame_vis, f):
+        viz.viewer = frame_vis
+        viz.display(thetas[f])
+        if obj_T is not None:
+            frame_vis["object"].set_transform(obj_T[f])
+        if nc:
+            i = k[f]
+            s = (ft[f] - motion.times[i]) / (motion.times[i + 1] - motion.times[i]) if len(motion.times) > 1 else 0
+            digit = _body_frames(model, thetas[f], motion.contact_bodies)
+            force = (1 - s) * motion.forces[i] + s * motion.forces[min(i + 1, len(motion.times) - 1)]
+            closed = bool(motion.closed[i] and motion.closed[min(i + 1, len(motion.times) - 1)])
+            for c, (phi, D) in enumerate(digit):
+                x = phi + D @ motion.rho[c]
+                xo = obj_T[f][:3, :3] @ motion.rho_obj[c] + obj_T[f][:3, 3]
+                frame_vis[f"contacts/digit_{c}"].set_transform(_tf(p=x))
+                frame_vis[f"contacts/object_{c}"].set_transform(_tf(p=xo))
+                length = scale * np.linalg.norm(force[c]) if closed else 0.0
+                frame_vis[f"contacts/force_{c}"].set_transform(_tf(R=_rotation_y_to(-force[c]), p=xo))
+                _scale(frame_vis[f"contacts/force_{c}/arrow"], [1.0, max(length, 1e-6), 1.0])
+                _scale(frame_vis[f"contacts/force_{c}/cone"], [1.0] * 3 if closed else [1e-6] * 3)
+        for i in range(len(motion.times)):
+            _scale(frame_vis[f"labels/node_{i}"], [1.0] * 3 if i == nearest[f] else [1e-6] * 3)
+
+    live = viz.viewer
+    place(live, 0)
+    if n_frames > 1:
+        anim = meshcat.animation.Animation(default_framerate=fps)
+        for f in range(n_frames):
+            with anim.at_frame(live, f) as frame:
+                place(frame, f)
+        viz.viewer = live
+        live.set_animation(anim, play=True, repetitions=0)
+    viz.viewer = live
+    counts["meshes"] = counts["hand_geometries"] + (1 if motion.obj is not None else 0) + 4 * nc + counts["labels"]
+    return counts
+
+
+def export_html(motion: Motion, path: str | Path, duration: float = 6.0) -> int:
+    """Write ``motion`` as one self-contained HTML file (three.js and meshcat inlined, no
+    network needed to open it); returns its size in bytes. Starts a loopback meshcat
+    server for the export only."""
+    import meshcat
+
+    from dmocc.meshcat_server import start
+
+    proc, zmq_url, _ = start()
+    try:
+        vis = meshcat.Visualizer(zmq_url=zmq_url)
+        build_scene(vis, motion, duration=duration)
+        html = vis.static_html()
+    finally:
+        proc.kill()
+        proc.wait()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(html)
+    return path.stat().st_size
+
+
+def view(motion, duration: float = 6.0, block: bool = True, echo=print):
+    """Serve ``motion`` (a :class:`Motion`, a :class:`GraspSolution` or a solution
+    directory) in a meshcat viewer on 127.0.0.1; prints the URL and, with ``block``,
+    serves until interrupted. Returns ``(process, web_url)`` when not blocking."""
+    import meshcat
+
+    from dmocc.meshcat_server import start
+
+    if not isinstance(motion, Motion):
+        motion = motion_from_solution(motion)
+    proc, zmq_url, web_url = start()
+    vis = meshcat.Visualizer(zmq_url=zmq_url)
+    counts = build_scene(vis, motion, duration=duration)
+    echo(f"{motion.title}: {counts['frames']} frames; open {web_url} (Ctrl-C to stop)")
+    if not block:
+        return proc, web_url
+    try:
+        while proc.poll() is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        proc.kill()
+        proc.wait()
+    return None

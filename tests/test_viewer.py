@@ -1,0 +1,163 @@
+"""The viewer and the HTML export in headless Chromium (Debian's package, driven by
+Playwright without a browser download), and the figures of a stored result."""
+
+import io
+import os
+import shutil
+import tempfile
+import time
+
+import numpy as np
+import pytest
+
+from dmocc.viewer import export_html, motion_from_solution, motion_from_trajectory, view
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--disable-dev-shm-usage"]
+browser_needed = pytest.mark.skipif(not os.path.exists(CHROMIUM) and not os.environ.get("DMOCC_REQUIRE_BROWSER"),
+                                    reason="needs Debian's chromium (apt-get install -y chromium; .ci/run does)")
+
+
+@pytest.fixture(scope="module")
+def solution_dir(tmp_path_factory):
+    from dmocc.scenario import load
+
+    sol = load("tip_pinch_hard").problem().solve("J0")
+    sol.info["quality"] = {"Q1": 0.004, "Q2": 0.05}
+    return sol.save(tmp_path_factory.mktemp("solution") / "J0")
+
+
+@pytest.fixture(scope="module")
+def html(solution_dir, tmp_path_factory):
+    path = tmp_path_factory.mktemp("html") / "grasp.html"
+    size = export_html(motion_from_solution(solution_dir), path)
+    print(f"exported HTML: {size / 1e6:.2f} MB")
+    return path, size
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    profile = tempfile.mkdtemp(prefix="chromium-")
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
+                                                   viewport={"width": 800, "height": 600})
+        yield ctx
+        ctx.close()
+    shutil.rmtree(profile, ignore_errors=True)
+
+
+def _foreground(png: bytes, top: int = 30, threshold: int = 40) -> float:
+    """Fraction of pixels that differ from their row's median colour: meshcat's background
+    is a vertical gradient (one colour per row), so these are drawn geometry."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)[top:]
+    return float((np.abs(img - np.median(img, axis=1, keepdims=True)).sum(2) > threshold).mean())
+
+
+def _open(ctx, url, offline=False):
+    page = ctx.new_page()
+    errors, requests = [], []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    # a failed request is logged without its URL; responses tell which (meshcat has no favicon)
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" and "Failed to load resource" not in m.text
+            else None)
+    page.on("response", lambda r: errors.append(f"{r.status} {r.url}") if r.status >= 400
+            and not r.url.endswith("/favicon.ico") else None)
+    if offline:
+        def route(r):
+            requests.append(r.request.url)
+            if r.request.url.startswith(("file:", "data:")):
+                r.continue_()
+            else:
+                r.abort()
+        page.route("**/*", route)
+    page.goto(url)
+    page.wait_for_function("() => typeof viewer !== 'undefined' && viewer.animator && viewer.animator.duration > 0",
+                           timeout=30000)
+    return page, errors, requests
+
+
+def _rendered(page, timeout=30.0) -> bytes:
+    t0 = time.monotonic()
+    while True:
+        png = page.screenshot()
+        if _foreground(png) > 0.01 or time.monotonic() - t0 > timeout:
+            return png
+        page.wait_for_timeout(300)
+
+
+def _seek(page, fraction: float) -> np.ndarray:
+    from PIL import Image
+
+    page.evaluate(f"() => {{ viewer.animator.pause(); viewer.animator.seek(viewer.animator.duration * {fraction}); }}")
+    page.wait_for_timeout(400)
+    return np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
+
+
+def test_exported_html_is_self_contained_and_small(html):
+    path, size = html
+    text = path.read_text()
+    assert size < 5e6, f"{size / 1e6:.2f} MB"
+    assert "http://" not in text.replace("http://www.w3.org/1999/xhtml", "")
+    assert "https://" not in text
+
+
+@browser_needed
+def test_exported_html_draws_and_animates_offline(html, browser):
+    path, _ = html
+    page, errors, requests = _open(browser, path.as_uri(), offline=True)
+    assert _foreground(_rendered(page)) > 0.01, "only the background was drawn"
+    start, middle, end = _seek(page, 0.0), _seek(page, 0.5), _seek(page, 1.0)
+    assert (np.abs(start - end).sum(2) > 40).mean() > 0.005  # the hand moved
+    assert (np.abs(start - middle).sum(2) > 40).mean() > 0.002
+    assert all(u.startswith(("file:", "data:")) for u in requests), requests
+    assert not errors, errors
+    page.close()
+
+
+@browser_needed
+def test_live_viewer_draws_and_listens_on_loopback_only(solution_dir, browser):
+    proc, url = view(solution_dir, block=False, echo=lambda s: None)
+    try:
+        port = int(url.split(":")[2].split("/")[0])
+        listening = [line.split() for line in open("/proc/net/tcp").read().splitlines()[1:]]
+        local = [row[1] for row in listening if row[3] == "0A" and int(row[1].split(":")[1], 16) == port]
+        assert local == ["0100007F:%04X" % port], local  # 127.0.0.1 only
+        page, errors, _ = _open(browser, url)
+        assert _foreground(_rendered(page)) > 0.01
+        assert (np.abs(_seek(page, 0.0) - _seek(page, 1.0)).sum(2) > 40).mean() > 0.005
+        assert not errors, errors
+        page.close()
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_any_urdf_and_trajectory_can_be_exported(tmp_path, models):
+    """A simulate()-style trajectory of the Allegro hand (URDF meshes) and of the full hand."""
+    for name in ("allegro", "full_hand"):
+        model = models(name)
+        lo, hi = model.pin_model.lowerPositionLimit, model.pin_model.upperPositionLimit
+        q0 = model.theta_ref
+        if name == "allegro":
+            thetas = [q0 + s * 0.6 * (hi - q0) for s in np.linspace(0, 1, 10)]
+        else:
+            thetas = [model.integrate(q0, s * 0.3 * np.ones(model.nu)) for s in np.linspace(0, 1, 10)]
+        size = export_html(motion_from_trajectory(model, np.linspace(0, 1, 10), thetas), tmp_path / f"{name}.html")
+        assert 0 < size < 6e6
+    with pytest.raises(ValueError, match="times must increase"):
+        motion_from_trajectory(models("full_hand"), [0.0, 0.0], [models("full_hand").theta_ref] * 2)
+
+
+def test_plot_command_writes_every_figure(solution_dir, capsys):
+    from dmocc.cli import main
+
+    assert main(["plot", str(solution_dir)]) == 0
+    for name in ("torques", "contact_forces", "contact_points", "quality", "snapshot"):
+        for ext in ("png", "svg"):
+            assert (solution_dir / f"{name}.{ext}").stat().st_size > 1000, name
+    assert main(["plot", str(solution_dir / "nothing")]) == 2

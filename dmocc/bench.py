@@ -210,3 +210,26 @@ def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         (out / "runner_benchmark.json").write_text(json.dumps(report, indent=2))
     return report
+
+
+def synergies(out_dir: str | Path | None = None, nodes: int = 10) -> dict:
+    """One sweep (15 solves, n_z = 15 ... 1, J1 + J2) per grasp, timed, including building
+    the closure program once per grasp."""
+    from synergies import ClosureProblem
+
+    report = {}
+    for grasp in ("prismatic2", "tripod"):
+        t0 = time.perf_counter()
+        problem = ClosureProblem(grasp, nodes)
+        solves = [problem.solve("synergy", n_z, "J1+J2") for n_z in range(15, 0, -1)]
+        wall = time.perf_counter() - t0
+        report[grasp] = {"wall_s": wall, "solve_s": [r.solve_time for r in solves],
+                         "J1": [r.J1 for r in solves], "success": [r.success for r in solves]}
+        print(f"  {grasp}: 15 solves in {wall:.1f} s (IPOPT {sum(r.solve_time for r in solves):.1f} s); "
+              f"closed (J1 < 1e-10 m^2) for n_z = {[15 - k for k, r in enumerate(solves) if r.J1 < 1e-10]}",
+              flush=True)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "synergies_benchmark.json").write_text(json.dumps(report, indent=2))
+    return report

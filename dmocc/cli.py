@@ -169,6 +169,18 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _synergies(args: argparse.Namespace) -> int:
+    from synergies import run_sweep
+
+    n_z = [int(v) for v in args.n_z.split(",")] if args.n_z else list(range(15, 0, -1))
+    if any(not 1 <= v <= 15 for v in n_z):
+        print("dmocc: --n-z values must be between 1 and 15", file=sys.stderr)
+        return 2
+    run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html)
+    print((Path(args.out) / "sweep.md").read_text())
+    return 0
+
+
 def _run_study(args: argparse.Namespace) -> int:
     from dmocc.runner import STUDY_DIR, load_study, run_study
 
@@ -195,6 +207,8 @@ def _bench(args: argparse.Namespace) -> int:
         bench.thumb(workers=args.workers, out_dir=args.out)
     elif args.which == "runner":
         bench.runner(out_dir=args.out)
+    elif args.which == "synergies":
+        bench.synergies(out_dir=args.out)
     else:
         bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
@@ -292,6 +306,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("source", help="solution or study directory")
     p.set_defaults(func=_plot)
 
+    p = sub.add_parser("synergies", help="synergy sweep of a grasp closure (thesis tables 6.1-6.3)",
+                       description="Close a grasp with the full hand driven by the first n_z Santello synergies "
+                                   "(n_z = 15 ... 1), minimising J1 + J2 and J1 alone; the independent-joint model as "
+                                   "reference; hybrid kinematics with 2 synergies (eq. 6.9). Writes sweep.md/.csv/.json "
+                                   "(objective values, coal penetration check, problem sizes), postures.png and HTML "
+                                   "animations.")
+    p.add_argument("grasp", choices=["prismatic2", "tripod"], help="prismatic 2-finger (cylinder) or tripod (sphere)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--nodes", type=int, default=10, help="time nodes N (default 10, as the thesis)")
+    p.add_argument("--n-z", help="comma-separated synergy counts (default 15,14,...,1)")
+    p.add_argument("--no-html", action="store_true", help="skip the HTML animations")
+    p.set_defaults(func=_synergies)
+
     p = sub.add_parser("run-study", help="run or resume a study file: many solves on a process pool or Dask",
                        description="Expand a study file (bundled: dmocc/studies/*.toml, e.g. tip_pinch_friction, "
                                    "thumb_monte_carlo) into tasks and run them on a local process pool or an existing "
@@ -311,8 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "grasp: solve time per scenario and objective, and IPOPT vs SQP on J0; "
                                    "thumb: the five thumb models of table 2.2, both RoMs, 13^5 points each, and the "
                                    "volume change due to thinning the clouds; runner: speed-up of 2 workers over 1 "
-                                   "on a 10-task study, and the per-task overhead of the Dask path.")
-    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner"], help="which benchmark")
+                                   "on a 10-task study, and the per-task overhead of the Dask path; synergies: one "
+                                   "sweep (n_z = 15 ... 1, J1 + J2) per grasp, time printed.")
+    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner", "synergies"], help="which benchmark")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="thumb: processes")
     p.add_argument("--out", help="directory for the plot and the JSON figures")
     p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable)")

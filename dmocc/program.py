@@ -317,6 +317,16 @@ class MathematicalProgram:
     def initial_guess_vector(self) -> np.ndarray:
         return self._vec(self._vars, "x0")
 
+    def decision_symbols(self) -> ca.SX:
+        """All variables as one column, in the order of ``MathematicalProgramResult.x``."""
+        return self._syms(self._vars)
+
+    def parameter_symbols(self) -> ca.SX:
+        return self._syms(self._params)
+
+    def parameter_values(self) -> np.ndarray:
+        return self._vec(self._params, "x0")
+
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
         """A flat vector from values by variable name (missing ones from the stored guess)."""
         x = self.initial_guess_vector()

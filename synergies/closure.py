@@ -1,0 +1,294 @@
+"""Grasp closure with synergy-driven, independent-joint and hybrid kinematics
+(thesis 6.2-6.5, eq. 6.1-6.9).
+
+The full hand moves through ``N`` nodes from a start posture: the fingers at Santello's
+mean posture ``qm`` (SynGrasp's convention, flexion positive, as the full hand's),
+clipped into the joint limits, the thumb at the full hand's reference posture (qm's
+thumb angles are in SynGrasp's thumb convention, outside this thumb's limits), the
+wrist at the origin. The synergies are directions about the mean posture (Santello's
+principal components), so they are applied from there:
+``q_n = Fd(u_n, q_{n-1})`` (eq. 6.1), with increments
+
+    synergy       u_n = B_w w_n + B_z z_n                       (eq. 6.2-6.3)
+    independent   u_n = B_w w_n + E v_n       (every finger joint; DIP = 2/3 PIP, [LK95])
+    hybrid        synergy for n <= N - 2, independent for the last two nodes (eq. 6.9)
+
+``w_n`` the six increments of the free wrist, ``z_n`` synergy amplitudes (the first
+``n_z`` columns of S; the others are fixed at zero), ``v_n`` finger joint increments.
+All three are variables of one program whose bounds select the kinematics, so a
+sweep over ``n_z`` builds it once. Further unknowns: the contact points ``rho_i`` on
+the digit cylinders (eq. 3.31, palmar half, within the length) and the object radius
+(within +-20 % of its nominal value). Joint limits hold at every node.
+
+Objectives at the last node: gap closure ``J1 = sum |g_i|^2`` (eq. 6.4, m^2), ``g_i``
+the vector from the object surface to contact point i, and tangential contact
+``J2 = sum (1 + cos a_i)^2`` (eq. 6.5), ``a_i`` the angle between the digit's outward
+surface normal and the direction from the object's centre (axis) to the point, zero
+when the digit touches the surface tangentially from outside. The hybrid problem
+minimises J2 with the gaps as equality constraints and the gaps at node N - 2 below
+1 mm (thesis 6.4). Solved by IPOPT (``dmocc.program.MathematicalProgram``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from dmocc.program import MathematicalProgram
+from hand_models import load_hand
+from synergies.santello import SynergyMap
+
+_PALMAR = -1.0  # the digits' d2 points dorsally: the palmar half has rho_2 <= 0
+LENGTH = 0.01   # m: J1 is minimised in cm^2 so that its scale matches J2's
+
+
+@dataclass(frozen=True)
+class ClosureGrasp:
+    """An object placed in front of the hand at its reference posture and the digits that
+    touch it. ``shape`` "cylinder" (axis ``axis``) or "sphere"; lengths in m."""
+
+    name: str
+    shape: str
+    radius: float
+    centre: tuple[float, float, float] | None = None  # None: the centroid of the contact digits at the start
+    axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    half_length: float = 0.0
+    contacts: tuple[str, ...] = ("thumb_distal", "index_distal", "middle_distal")
+    description: str = ""
+
+
+# Thesis 6.3: the prismatic 2-finger grasp of a cylinder and the tripod grasp of a sphere
+# [FRS+16], three contacts on the thumb, index and middle distal phalanges. The thesis
+# gives no dimensions; these are assumed: a 3 cm cylinder across the fingers and a 4 cm
+# ball, both centred at the centroid of the three distal phalanges in the start posture.
+GRASPS = {
+    "prismatic2": ClosureGrasp("prismatic2", "cylinder", 0.015, None, (0.0, 1.0, 0.0), 0.06,
+                               description="prismatic 2-finger grasp of a 30 mm cylinder (axis across the fingers)"),
+    "tripod": ClosureGrasp("tripod", "sphere", 0.02, None, description="tripod grasp of a 40 mm sphere"),
+}
+KINEMATICS = ("synergy", "independent", "hybrid")
+
+
+@dataclass
+class ClosureResult:
+    """A solved closure: objective values (J1 in m^2), success, the postures and contacts."""
+
+    grasp: str
+    kinematics: str
+    n_z: int
+    objective: str
+    success: bool
+    status: str
+    iterations: int
+    solve_time: float
+    J1: float
+    J2: float
+    radius: float
+    thetas: np.ndarray            # (N + 1, nq) Pinocchio configurations, for the viewer
+    q: np.ndarray                 # (N + 1, nq_director)
+    rho: np.ndarray               # (n_c, 3)
+    contact_points: np.ndarray    # (n_c, 3) world
+    max_violation: float
+    info: dict = field(default_factory=dict)
+
+    CLOSED_J1 = 1e-10  # m^2: a gap of 10 micrometres at most (thesis: about 1e-12)
+
+    @property
+    def closed(self) -> bool:
+        """The grasp closed: J1 below 1e-10 m^2 with every constraint satisfied to 1e-8."""
+        return self.J1 < self.CLOSED_J1 and self.max_violation < 1e-8
+
+
+class ClosureProblem:
+    """The closure program of one grasp on the full hand (built once; see module doc)."""
+
+    def __init__(self, grasp: str | ClosureGrasp, nodes: int = 10, hand: str = "full_hand"):
+        self.grasp = GRASPS[grasp] if isinstance(grasp, str) else grasp
+        if self.grasp.shape not in ("cylinder", "sphere"):
+            raise ValueError(f"grasp {self.grasp.name}: shape must be 'cylinder' or 'sphere'")
+        if nodes < 3:
+            raise ValueError("the hybrid kinematics need at least 3 nodes")
+        model = load_hand(hand)
+        self.model, self.N = model, nodes
+        self.map = SynergyMap(model, 15)
+        self.bodies = [model.body(b) for b in self.grasp.contacts]
+        if any(b.cylinder is None for b in self.bodies):
+            raise ValueError(f"contact bodies {self.grasp.contacts} must be digit cylinders")
+        nu, nf = model.nu, len(self.map.finger_dofs)
+        E = np.zeros((nu, nf))
+        E[self.map.finger_dofs, np.arange(nf)] = 1.0
+        prog = MathematicalProgram(f"closure_{self.grasp.name}")
+        self.w = [prog.new_variables(f"w{n}", (6,), -0.5, 0.5) for n in range(1, nodes + 1)]
+        self.z = [prog.new_variables(f"z{n}", (15,), -3.0, 3.0) for n in range(1, nodes + 1)]
+        self.v = [prog.new_variables(f"v{n}", (nf,), -2.0, 2.0) for n in range(1, nodes + 1)]
+        nc = len(self.bodies)
+        self.rho = prog.new_variables("rho", (nc, 3))
+        r0 = self.grasp.radius
+        self.radius = prog.new_variables("radius", (1,), 0.8 * r0, 1.2 * r0, r0)
+        self.p_j1 = prog.new_parameters("weight_J1", (1,), 1.0)
+        self.p_j2 = prog.new_parameters("weight_J2", (1,), 1.0)
+        self.p_gap = prog.new_parameters("gap_constraints", (1,), 0.0)
+        self.p_couple = prog.new_parameters("ip_coupling", (1,), 0.0)
+
+        self.theta0 = self._start_posture()
+        q0 = model.director_q(self.theta0)
+        self.q0 = q0
+        if self.grasp.centre is None:
+            centre = np.mean([q0[12 * b.index:12 * b.index + 3] for b in self.bodies], axis=0)
+            self.grasp = ClosureGrasp(**{**self.grasp.__dict__, "centre": tuple(centre)})
+        q = ca.SX(q0)
+        lo, hi = self._finger_limits()
+        theta_f = np.zeros(nf)  # finger joint angles relative to the reference (rad)
+        theta_f = ca.SX(theta_f)
+        self.q_nodes = [q]
+        pip = [self._finger_index(f"{d}_pip") for d in ("index", "middle", "ring", "little")]
+        dip = [self._finger_index(f"{d}_dip") for d in ("index", "middle", "ring", "little")]
+        for n in range(nodes):
+            u = self.map.B_w @ self.w[n] + self.map.B_z @ self.z[n] + E @ self.v[n]
+            q = model.Fd(u, q)
+            self.q_nodes.append(q)
+            theta_f = theta_f + u[self.map.finger_dofs]
+            prog.add_constraint(theta_f, lo, hi, group="joint limits", label=f"node {n + 1}")
+            prog.add_constraint(self.p_couple * (theta_f[dip] - 2.0 / 3.0 * theta_f[pip]), group="DIP-PIP coupling",
+                                label=f"node {n + 1}")
+        for c, b in enumerate(self.bodies):
+            r, h = b.cylinder
+            rc = self.rho[c, :].T
+            prog.add_constraint(rc[0] ** 2 + rc[1] ** 2 - r**2, group="digit surface", label=b.link)
+            prog.add_constraint(ca.vertcat(rc[2], _PALMAR * rc[1]), [-0.9 * h, 0.0], [0.9 * h, np.inf],
+                                group="digit surface limits", label=b.link)
+        J1, J2, gaps = self._objectives(self.q_nodes[-1])
+        _, _, gaps_before = self._objectives(self.q_nodes[-3])
+        prog.add_cost(self.p_j1 * J1 / LENGTH**2, name="J1")
+        prog.add_cost(self.p_j2 * J2, name="J2")
+        prog.add_constraint(self.p_gap * ca.vertcat(*gaps) / LENGTH, group="gap closure", label=f"node {nodes}")
+        prog.add_constraint(self.p_gap * (ca.vertcat(*[ca.sumsqr(g) for g in gaps_before]) - (1e-3) ** 2) / LENGTH**2,
+                            -np.inf, 0.0, group="gap at the end of the synergy phase", label=f"node {nodes - 2}")
+        self.program = prog
+        points = ca.horzcat(*[self._point(self.q_nodes[-1], c)[0] for c in range(nc)]).T
+        self._post = ca.Function("post", [prog.decision_symbols(), prog.parameter_symbols()],
+                                 [ca.vertcat(J1, J2), points, ca.horzcat(*self.q_nodes)])
+        self.nc, self.nf = nc, nf
+
+    # -------------------------------------------------------------- geometry
+    def _finger_index(self, name: str) -> int:
+        names = [n for j in self.model.moving_joints for n in j.urdf_joints if n != "wrist_free"]
+        return names.index(name)
+
+    def _start_posture(self) -> np.ndarray:
+        from synergies.santello import ROW_JOINTS, santello_mean_posture
+
+        pm = self.model.pin_model
+        theta = self.model.theta_ref.copy()
+        qm = dict(zip(ROW_JOINTS, santello_mean_posture()))
+        for j in self.model.moving_joints:
+            for pj, name in zip(j.pin_joints, j.urdf_joints):
+                if name in qm and not name.startswith("thumb"):
+                    iq = pm.idx_qs[pj]
+                    lo, hi = pm.lowerPositionLimit[iq], pm.upperPositionLimit[iq]
+                    theta[iq] = np.clip(qm[name], lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo))
+        return theta
+
+    def _finger_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        pm = self.model.pin_model
+        ref = self.theta0
+        lo, hi = [], []
+        for j in self.model.moving_joints:
+            if j.kind == "free":
+                continue
+            for pj in j.pin_joints:
+                iq = pm.idx_qs[pj]
+                lo.append(pm.lowerPositionLimit[iq] - ref[iq])
+                hi.append(pm.upperPositionLimit[iq] - ref[iq])
+        return np.array(lo), np.array(hi)
+
+    def _point(self, q, c: int):
+        b = self.bodies[c]
+        qb = q[12 * b.index:12 * b.index + 12]
+        rc = self.rho[c, :].T
+        return qb[0:3] + rc[0] * qb[3:6] + rc[1] * qb[6:9] + rc[2] * qb[9:12], qb
+
+    def _objectives(self, q):
+        centre = np.asarray(self.grasp.centre, float)
+        axis = np.asarray(self.grasp.axis, float) / np.linalg.norm(self.grasp.axis)
+        J1, J2, gaps = 0, 0, []
+        for c, b in enumerate(self.bodies):
+            x, qb = self._point(q, c)
+            d = x - centre
+            if self.grasp.shape == "cylinder":
+                d = d - ca.dot(d, axis) * axis  # from the axis, radially
+            dist = ca.sqrt(ca.sumsqr(d) + 1e-18)
+            g = d * (1 - self.radius / dist)  # surface point to contact point
+            rc = self.rho[c, :].T
+            n = rc[0] * qb[3:6] + rc[1] * qb[6:9]  # outward normal of the digit cylinder (length r)
+            cos = ca.dot(d, n) / (dist * b.cylinder[0])
+            J1 = J1 + ca.sumsqr(g)
+            J2 = J2 + (1 + cos) ** 2
+            gaps.append(g)
+        return J1, J2, gaps
+
+    # -------------------------------------------------------------- solving
+    def _set_kinematics(self, kinematics: str, n_z: int) -> None:
+        N = self.N
+        for n in range(N):
+            hybrid_tail = kinematics == "hybrid" and n >= N - 2
+            synergy = kinematics == "synergy" or (kinematics == "hybrid" and not hybrid_tail)
+            zb = np.where(np.arange(15) < n_z, 3.0, 0.0) if synergy else np.zeros(15)
+            self.program.set_bounds(self.z[n], -zb, zb)
+            vb = 2.0 if not synergy else 0.0
+            self.program.set_bounds(self.v[n], -vb * np.ones(self.nf), vb * np.ones(self.nf))
+
+    def solve(self, kinematics: str = "synergy", n_z: int = 15, objective: str = "J1+J2",
+              initial_guess: ClosureResult | None = None, options: dict | None = None) -> ClosureResult:
+        """Minimise ``objective`` ("J1+J2", "J1" or, for the hybrid kinematics, "J2" with the
+        gaps as constraints) with ``kinematics`` ("synergy", "independent", "hybrid")."""
+        if kinematics not in KINEMATICS:
+            raise ValueError(f"kinematics must be one of {KINEMATICS}, not {kinematics!r}")
+        if objective not in ("J1+J2", "J1", "J2"):
+            raise ValueError(f"objective must be 'J1+J2', 'J1' or 'J2', not {objective!r}")
+        if not 1 <= n_z <= 15:
+            raise ValueError(f"n_z must be between 1 and 15, got {n_z}")
+        prog = self.program
+        self._set_kinematics(kinematics, n_z)
+        prog.set_parameter(self.p_j1, 0.0 if objective == "J2" else 1.0)
+        prog.set_parameter(self.p_j2, 0.0 if objective == "J1" else 1.0)
+        prog.set_parameter(self.p_gap, 1.0 if objective == "J2" else 0.0)
+        prog.set_parameter(self.p_couple, 0.0 if kinematics == "synergy" else 1.0)
+        self._guess(initial_guess)
+        # J -> 0 has a continuum of minimisers (a degenerate optimum): IPOPT's optimality
+        # error stalls while J1 is already far below 1e-10 m^2, so the iterations are capped
+        # and closure is judged by the values (ClosureResult.closed)
+        opts = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 300, "constr_viol_tol": 1e-10}
+        opts.update(options or {})
+        x0 = None if initial_guess is None else initial_guess.info["x"]
+        result = prog.solve(options=opts, initial_guess=x0)
+        return self._result(result, kinematics, n_z, objective)
+
+    def _guess(self, previous: ClosureResult | None) -> None:
+        prog = self.program
+        for n in range(self.N):
+            prog.set_initial_guess(self.w[n], np.zeros(6))
+            prog.set_initial_guess(self.z[n], np.zeros(15))
+            prog.set_initial_guess(self.v[n], np.zeros(self.nf))
+        rho0 = np.array([[0.0, -b.cylinder[0], 0.3 * b.cylinder[1]] for b in self.bodies])
+        prog.set_initial_guess(self.rho, rho0)
+        prog.set_initial_guess(self.radius, [self.grasp.radius])
+
+    def _result(self, result, kinematics, n_z, objective) -> ClosureResult:
+        J, pts, qs = (np.asarray(a) for a in self._post(result.x, self.program.parameter_values()))
+        qs = qs.T
+        thetas = np.array([self.model.theta_from_director_q(qn) for qn in qs])
+        return ClosureResult(self.grasp.name, kinematics, n_z, objective, bool(result.success), result.status,
+                             result.iterations, result.solve_time, float(J.ravel()[0]), float(J.ravel()[1]),
+                             float(result.values["radius"][0]), thetas, qs,
+                             np.asarray(result.values["rho"]).reshape(self.nc, 3), pts, result.max_violation(),
+                             {"x": np.asarray(result.x).ravel()})
+
+    def problem_size(self, kinematics: str, n_z: int = 15) -> int:
+        """Size of the reduced unknown vector X_red of thesis table 6.3 (posture increments
+        only): (6 + 21) N, (6 + n_z) N, (6 + n_z)(N - 2) + (6 + 21) 2 for our full hand."""
+        N, nf = self.N, self.nf
+        return {"independent": (6 + nf) * N, "synergy": (6 + n_z) * N,
+                "hybrid": (6 + n_z) * (N - 2) + (6 + nf) * 2}[kinematics]

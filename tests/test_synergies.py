@@ -1,0 +1,85 @@
+"""Postural synergies: the Santello data, the synergy map, grasp closure with synergy,
+independent and hybrid kinematics (thesis chapter 6)."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from hand_models import load_hand
+from synergies import ClosureProblem, SynergyMap, santello_matrix
+from synergies.santello import DATA, ROW_JOINTS
+from synergies.sweep import penetration
+
+
+def test_package_matrix_is_the_source_data_to_the_last_digit():
+    """The package's CSV files are byte-for-byte SynGrasp's extraction (hashes recorded in
+    synergies/data/README.md from shared/data/syngrasp), and parsing keeps every digit."""
+    readme = (DATA / "README.md").read_text()
+    for name in ("santello_synergies_S.csv", "santello_mean_posture_qm.csv"):
+        assert hashlib.sha256((DATA / name).read_bytes()).hexdigest() in readme, name
+    S = santello_matrix()
+    text = (DATA / "santello_synergies_S.csv").read_text().splitlines()
+    first = text[1].split(",")
+    assert S.shape == (20, 15)
+    assert repr(S[0, 0]) == first[2] and repr(S[0, 14]) == first[16]
+    # facts of the data (shared/data/syngrasp/README.md): row 9 is zero, DIP rows are 2/3 of PIP rows
+    assert np.all(S[8] == 0)
+    np.testing.assert_allclose(S[[7, 11, 15, 19]], 2 / 3 * S[[6, 10, 14, 18]], rtol=1e-12)
+    assert np.linalg.matrix_rank(S) == 15
+
+
+def test_synergy_map_is_linear_and_zero_leaves_the_posture(rng):
+    model = load_hand("full_hand")
+    m = SynergyMap(model, 6)
+    w, z1, z2 = rng.standard_normal(6), rng.standard_normal(6), rng.standard_normal(6)
+    np.testing.assert_allclose(m(w, z1 + 2 * z2), m(w, z1) + 2 * m(np.zeros(6), z2), atol=1e-15)
+    assert np.all(m(np.zeros(6), np.zeros(6)) == 0)
+    q = model.director_q(model.random_theta(rng))
+    np.testing.assert_allclose(np.asarray(model.Fd(m(np.zeros(6), np.zeros(6)), q)).ravel(), q, atol=1e-15)
+    # the rows land on the mapped joints: the index PIP moves with S row 7 and nothing drives the thumb MCP abduction
+    names = m.joint_names
+    dof = {n: k - 1 for k, n in enumerate(names)}  # names[0] is the free wrist (6 dofs)
+    u = m(np.zeros(6), np.eye(6)[0])
+    S = santello_matrix()
+    assert u[5 + dof["index_pip"]] == pytest.approx(S[ROW_JOINTS.index("index_pip"), 0])
+    assert u[5 + dof["thumb_mcp_abduction"]] == 0.0
+    with pytest.raises(ValueError, match="n_z"):
+        SynergyMap(model, 16)
+    with pytest.raises(ValueError, match="free wrist"):
+        SynergyMap(load_hand("two_finger"), 2)
+
+
+@pytest.fixture(scope="module")
+def tripod():
+    return ClosureProblem("tripod", nodes=4)
+
+
+def test_tripod_closes_with_all_fifteen_synergies_without_penetration(tripod):
+    r = tripod.solve("synergy", 15, "J1+J2")
+    assert r.closed, (r.status, r.J1, r.max_violation)
+    assert r.J1 < 1e-10 and r.J2 < 1e-6
+    assert 0.8 * 0.02 - 1e-12 <= r.radius <= 1.2 * 0.02 + 1e-12
+    assert min(penetration(tripod, r).values()) > -1e-3  # coal: no digit more than 1 mm inside
+
+
+def test_gap_closure_alone_needs_one_synergy_and_hybrid_kinematics_close_with_two(tripod):
+    """J1 alone closes with a single synergy (thesis table 6.2, last column); the hybrid
+    kinematics (eq. 6.9) close with n_z = 2, the gaps held as constraints and J2 minimised.
+    Unlike the thesis, the pure synergy model with 2 synergies closes this tripod too
+    (the free wrist plus two amplitudes suffice here), so that is not asserted."""
+    only_j1 = tripod.solve("synergy", 1, "J1")
+    assert only_j1.closed, (only_j1.J1, only_j1.status)
+    hybrid = tripod.solve("hybrid", 2, "J2")
+    assert hybrid.closed, (hybrid.J1, hybrid.max_violation, hybrid.status)
+    assert hybrid.J2 < 1e-3
+    assert tripod.problem_size("hybrid", 2) == (6 + 2) * 2 + (6 + 21) * 2
+
+
+def test_synergies_command_writes_the_tables(tmp_path):
+    from dmocc.cli import main
+
+    assert main(["synergies", "tripod", "--out", str(tmp_path), "--nodes", "4", "--n-z", "15", "--no-html"]) == 0
+    md = (tmp_path / "sweep.md").read_text()
+    assert "| 15 |" in md and "Hybrid kinematics" in md and "table 6.3" in md
+    assert (tmp_path / "postures.png").stat().st_size > 0

@@ -176,7 +176,8 @@ def _synergies(args: argparse.Namespace) -> int:
     if any(not 1 <= v <= 15 for v in n_z):
         print("dmocc: --n-z values must be between 1 and 15", file=sys.stderr)
         return 2
-    run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html)
+    run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html,
+              reference=not args.no_reference, hybrid=not args.no_hybrid)
     print((Path(args.out) / "sweep.md").read_text())
     return 0
 
@@ -317,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nodes", type=int, default=10, help="time nodes N (default 10, as the thesis)")
     p.add_argument("--n-z", help="comma-separated synergy counts (default 15,14,...,1)")
     p.add_argument("--no-html", action="store_true", help="skip the HTML animations")
+    p.add_argument("--no-reference", action="store_true", help="skip the independent-joint reference solves")
+    p.add_argument("--no-hybrid", action="store_true", help="skip the hybrid kinematics (n_z = 2)")
     p.set_defaults(func=_synergies)
 
     p = sub.add_parser("run-study", help="run or resume a study file: many solves on a process pool or Dask",

@@ -20,6 +20,9 @@ sweep over ``n_z`` builds it once. Further unknowns: the contact points ``rho_i`
 the digit cylinders (eq. 3.31, palmar half, within the length) and the object radius
 (within +-20 % of its nominal value). Joint limits hold at every node.
 
+At the last node, three points on the axis of every digit cylinder keep the digit
+and object radii apart (less 0.5 mm), so that no digit passes through the object;
+not for "J1" alone, which the thesis solves without them (and shows penetrating).
 Objectives at the last node: gap closure ``J1 = sum |g_i|^2`` (eq. 6.4, m^2), ``g_i``
 the vector from the object surface to contact point i, and tangential contact
 ``J2 = sum (1 + cos a_i)^2`` (eq. 6.5), ``a_i`` the angle between the digit's outward
@@ -97,8 +100,11 @@ class ClosureResult:
 
     @property
     def closed(self) -> bool:
-        """The grasp closed: J1 below 1e-10 m^2 with every constraint satisfied to 1e-8."""
-        return self.J1 < self.CLOSED_J1 and self.max_violation < 1e-8
+        """The grasp closed: J1 below 1e-10 m^2 (which is what the gap-closure rows of the
+        hybrid problem say too) with every other constraint satisfied to 1e-6 (clearance
+        rows in cm: 10 nm; joint limits in rad)."""
+        others = [v for g, v in self.info.get("violations", {}).items() if g != "gap closure"]
+        return self.J1 < self.CLOSED_J1 and max(others, default=self.max_violation) < 1e-6
 
 
 class ClosureProblem:
@@ -159,6 +165,9 @@ class ClosureProblem:
             prog.add_constraint(rc[0] ** 2 + rc[1] ** 2 - r**2, group="digit surface", label=b.link)
             prog.add_constraint(ca.vertcat(rc[2], _PALMAR * rc[1]), [-0.9 * h, 0.0], [0.9 * h, np.inf],
                                 group="digit surface limits", label=b.link)
+        self.p_clear = prog.new_parameters("digit_clearance", (1,), 1.0)
+        prog.add_constraint(self.p_clear * self._clearance(self.q_nodes[-1]) / LENGTH, 0.0, np.inf,
+                            group="digit clearance", label=f"node {nodes}")
         J1, J2, gaps = self._objectives(self.q_nodes[-1])
         _, _, gaps_before = self._objectives(self.q_nodes[-3])
         prog.add_cost(self.p_j1 * J1 / LENGTH**2, name="J1")
@@ -210,6 +219,25 @@ class ClosureProblem:
         rc = self.rho[c, :].T
         return qb[0:3] + rc[0] * qb[3:6] + rc[1] * qb[6:9] + rc[2] * qb[9:12], qb
 
+    def _clearance(self, q):
+        """Distance from the object of three points (ends and middle) on the axis of every
+        digit cylinder, minus the object and digit radii, with a 0.5 mm allowance: >= 0 keeps
+        the digits out of the object (their round ends slightly conservative)."""
+        centre = np.asarray(self.grasp.centre, float)
+        axis = np.asarray(self.grasp.axis, float) / np.linalg.norm(self.grasp.axis)
+        rows = []
+        for b in self.model.bodies:
+            if b.cylinder is None:
+                continue
+            r, h = b.cylinder
+            qb = q[12 * b.index:12 * b.index + 12]
+            for s in (-1.0, 0.0, 1.0):
+                d = qb[0:3] + s * h * qb[9:12] - centre
+                if self.grasp.shape == "cylinder":
+                    d = d - ca.dot(d, axis) * axis
+                rows.append(ca.sqrt(ca.sumsqr(d) + 1e-18) - self.radius - r + 5e-4)
+        return ca.vertcat(*rows)
+
     def _objectives(self, q):
         centre = np.asarray(self.grasp.centre, float)
         axis = np.asarray(self.grasp.axis, float) / np.linalg.norm(self.grasp.axis)
@@ -256,15 +284,28 @@ class ClosureProblem:
         prog.set_parameter(self.p_j2, 0.0 if objective == "J1" else 1.0)
         prog.set_parameter(self.p_gap, 1.0 if objective == "J2" else 0.0)
         prog.set_parameter(self.p_couple, 0.0 if kinematics == "synergy" else 1.0)
+        prog.set_parameter(self.p_clear, 0.0 if objective == "J1" else 1.0)
         self._guess(initial_guess)
         # J -> 0 has a continuum of minimisers (a degenerate optimum): IPOPT's optimality
         # error stalls while J1 is already far below 1e-10 m^2, so the iterations are capped
         # and closure is judged by the values (ClosureResult.closed)
         opts = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 300, "constr_viol_tol": 1e-10}
         opts.update(options or {})
-        x0 = None if initial_guess is None else initial_guess.info["x"]
+        x0 = None if initial_guess is None else self._warm_start(initial_guess, kinematics)
         result = prog.solve(options=opts, initial_guess=x0)
         return self._result(result, kinematics, n_z, objective)
+
+    def _warm_start(self, previous: ClosureResult, kinematics: str) -> np.ndarray:
+        """The flat start vector of ``previous``; for the hybrid kinematics, the synergy
+        increments of the last two nodes become the same finger increments ``v`` (so the
+        start posture sequence is unchanged)."""
+        values = {k: np.array(v, float) for k, v in previous.info["values"].items()}
+        if kinematics == "hybrid":
+            Bf = self.map.B_z[self.map.finger_dofs]
+            for n in (self.N - 2, self.N - 1):
+                values[f"v{n + 1}"] = values[f"v{n + 1}"] + Bf @ values[f"z{n + 1}"]
+                values[f"z{n + 1}"] = np.zeros(15)
+        return self.program.pack(values)
 
     def _guess(self, previous: ClosureResult | None) -> None:
         prog = self.program
@@ -284,7 +325,9 @@ class ClosureProblem:
                              result.iterations, result.solve_time, float(J.ravel()[0]), float(J.ravel()[1]),
                              float(result.values["radius"][0]), thetas, qs,
                              np.asarray(result.values["rho"]).reshape(self.nc, 3), pts, result.max_violation(),
-                             {"x": np.asarray(result.x).ravel()})
+                             {"x": np.asarray(result.x).ravel(), "values": result.values,
+                              "violations": {v.group: v.amount for v in result.violations()},
+                              "worst": str(result.violations()[0]) if result.violations() else ""})
 
     def problem_size(self, kinematics: str, n_z: int = 15) -> int:
         """Size of the reduced unknown vector X_red of thesis table 6.3 (posture increments

@@ -62,7 +62,8 @@ def penetration(problem: ClosureProblem, result: ClosureResult) -> dict[str, flo
 
 
 def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15, 0, -1),
-              progress: Callable[[str], None] = print, html: bool = True) -> dict:
+              progress: Callable[[str], None] = print, html: bool = True, reference: bool = True,
+              hybrid: bool = True) -> dict:
     """The whole chapter 6 experiment for one grasp; returns the rows written. With ``html``
     the closing motions of the 15-synergy and the hybrid solutions are exported as
     self-contained HTML animations (``dmocc.viewer``)."""
@@ -85,10 +86,15 @@ def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15,
                  f"closest digit {pen * 1e3:+.2f} mm ({r.solve_time:.1f} s; {time.perf_counter() - t0:.0f} s)")
 
     for objective in ("J1+J2", "J1"):
-        record(problem.solve("independent", 15, objective), f"independent {objective}")
+        if reference:
+            record(problem.solve("independent", 15, objective), f"independent {objective}")
         for n_z in n_z_values:
             record(problem.solve("synergy", n_z, objective), f"synergy n_z={n_z} {objective}")
-    record(problem.solve("hybrid", 2, "J2"), "hybrid n_z=2 J2")
+    if hybrid:
+        if "synergy n_z=2 J1+J2" not in results:
+            record(problem.solve("synergy", 2, "J1+J2"), "synergy n_z=2 J1+J2")
+        start = results["synergy n_z=2 J1+J2"]  # the hybrid problem starts from the 2-synergy motion
+        record(problem.solve("hybrid", 2, "J2", initial_guess=start, options={"max_iter": 1000}), "hybrid n_z=2 J2")
     sizes = {k: problem.problem_size(k, 2) for k in ("independent", "synergy", "hybrid")}
     _write(grasp, problem, rows, results, sizes, out)
     if html:
@@ -116,7 +122,7 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
     md = [f"# Synergy sweep: {problem.grasp.description} (cf. thesis table {table})", "",
           f"Full hand (free wrist + 21 finger DoF), {problem.N} nodes, contacts on "
           f"{', '.join(problem.grasp.contacts)}; object radius free within +-20 %. J1 in m^2 (eq. 6.4), J2 "
-          "dimensionless (eq. 6.5); 'not closed': J1 >= 1e-10 m^2 or a constraint violated by more than 1e-8. "
+          "dimensionless (eq. 6.5); 'not closed': J1 >= 1e-10 m^2 or a constraint violated by more than 1e-6 (cm). "
           "'closest digit': smallest coal distance of any digit cylinder to the object at the final posture "
           "(negative = penetration). IPOPT is capped at 300 iterations: the optimum J = 0 is degenerate.", "",
           "| n_z | J1+J2 | J1 | J2 | closest digit (mm) | only J1 | thesis J1+J2 / only J1 |", "|---|---|---|---|---|---|---|"]
@@ -128,18 +134,20 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
         md.append(f"| {n_z} | {a['J1+J2']:.2e}{flag} | {a['J1']:.2e} | {a['J2']:.2e} | "
                   f"{a['min_digit_distance'] * 1e3:+.2f} | {b['J1']:.2e}{'' if b['closed'] else ' (not closed)'} | "
                   f"{ref_text} |")
-    ind = by[("independent", 15, "J1+J2")]
-    hyb = by[("hybrid", 2, "J2")]
-    syn2 = by[("synergy", 2, "J1+J2")]
-    md += ["", f"Independent joints (reference): J1 {ind['J1']:.2e}, J2 {ind['J2']:.2e}, closest digit "
-           f"{ind['min_digit_distance'] * 1e3:+.2f} mm.", "",
-           "## Hybrid kinematics (eq. 6.9), n_z = 2", "",
-           "| kinematics | J1 | J2 | closed | closest digit (mm) |", "|---|---|---|---|---|",
-           f"| synergy, n_z = 2, J1+J2 | {syn2['J1']:.2e} | {syn2['J2']:.2e} | {syn2['closed']} | "
-           f"{syn2['min_digit_distance'] * 1e3:+.2f} |",
-           f"| hybrid, n_z = 2, J2 with gaps as constraints | {hyb['J1']:.2e} | {hyb['J2']:.2e} | {hyb['closed']} | "
-           f"{hyb['min_digit_distance'] * 1e3:+.2f} |", "",
-           "## Problem size (cf. table 6.3, X_red: posture unknowns)", "",
+    ind = by.get(("independent", 15, "J1+J2"))
+    hyb = by.get(("hybrid", 2, "J2"))
+    syn2 = by.get(("synergy", 2, "J1+J2"))
+    if ind:
+        md += ["", f"Independent joints (reference): J1 {ind['J1']:.2e}, J2 {ind['J2']:.2e}, closest digit "
+               f"{ind['min_digit_distance'] * 1e3:+.2f} mm."]
+    if hyb and syn2:
+        md += ["", "## Hybrid kinematics (eq. 6.9), n_z = 2", "",
+               "| kinematics | J1 | J2 | closed | closest digit (mm) |", "|---|---|---|---|---|",
+               f"| synergy, n_z = 2, J1+J2 | {syn2['J1']:.2e} | {syn2['J2']:.2e} | {syn2['closed']} | "
+               f"{syn2['min_digit_distance'] * 1e3:+.2f} |",
+               f"| hybrid, n_z = 2, J2 with gaps as constraints | {hyb['J1']:.2e} | {hyb['J2']:.2e} | "
+               f"{hyb['closed']} | {hyb['min_digit_distance'] * 1e3:+.2f} |"]
+    md += ["", "## Problem size (cf. table 6.3, X_red: posture unknowns)", "",
            "| kinematics | size (X_red) | here, N = %d, n_z = 2 |" % problem.N, "|---|---|---|",
            f"| constraint based (independent) | (6 + 21) N | {sizes['independent']} |",
            f"| synergy based | (6 + n_z) N | {sizes['synergy']} |",

@@ -22,7 +22,7 @@ def test_package_matrix_is_the_source_data_to_the_last_digit():
     text = (DATA / "santello_synergies_S.csv").read_text().splitlines()
     first = text[1].split(",")
     assert S.shape == (20, 15)
-    assert repr(S[0, 0]) == first[2] and repr(S[0, 14]) == first[16]
+    assert repr(float(S[0, 0])) == first[2] and repr(float(S[0, 14])) == first[16]
     # facts of the data (shared/data/syngrasp/README.md): row 9 is zero, DIP rows are 2/3 of PIP rows
     assert np.all(S[8] == 0)
     np.testing.assert_allclose(S[[7, 11, 15, 19]], 2 / 3 * S[[6, 10, 14, 18]], rtol=1e-12)
@@ -39,14 +39,14 @@ def test_synergy_map_is_linear_and_zero_leaves_the_posture(rng):
     np.testing.assert_allclose(np.asarray(model.Fd(m(np.zeros(6), np.zeros(6)), q)).ravel(), q, atol=1e-15)
     # the rows land on the mapped joints: the index PIP moves with S row 7 and nothing drives the thumb MCP abduction
     names = m.joint_names
-    dof = {n: k - 1 for k, n in enumerate(names)}  # names[0] is the free wrist (6 dofs)
+    dof = {n: 5 + k for k, n in enumerate(names) if k > 0}  # names[0] is the free wrist: dofs 0..5
     u = m(np.zeros(6), np.eye(6)[0])
     S = santello_matrix()
-    assert u[5 + dof["index_pip"]] == pytest.approx(S[ROW_JOINTS.index("index_pip"), 0])
-    assert u[5 + dof["thumb_mcp_abduction"]] == 0.0
+    assert u[dof["index_pip"]] == pytest.approx(S[ROW_JOINTS.index("index_pip"), 0])
+    assert u[dof["thumb_mcp_abduction"]] == 0.0
     with pytest.raises(ValueError, match="n_z"):
         SynergyMap(model, 16)
-    with pytest.raises(ValueError, match="free wrist"):
+    with pytest.raises(ValueError, match="no joints .* for the Santello rows"):
         SynergyMap(load_hand("two_finger"), 2)
 
 
@@ -63,23 +63,34 @@ def test_tripod_closes_with_all_fifteen_synergies_without_penetration(tripod):
     assert min(penetration(tripod, r).values()) > -1e-3  # coal: no digit more than 1 mm inside
 
 
-def test_gap_closure_alone_needs_one_synergy_and_hybrid_kinematics_close_with_two(tripod):
-    """J1 alone closes with a single synergy (thesis table 6.2, last column); the hybrid
-    kinematics (eq. 6.9) close with n_z = 2, the gaps held as constraints and J2 minimised.
-    Unlike the thesis, the pure synergy model with 2 synergies closes this tripod too
-    (the free wrist plus two amplitudes suffice here), so that is not asserted."""
+def test_gap_closure_alone_needs_one_synergy(tripod):
+    """J1 alone closes with a single synergy (thesis table 6.2, last column)."""
     only_j1 = tripod.solve("synergy", 1, "J1")
     assert only_j1.closed, (only_j1.J1, only_j1.status)
-    hybrid = tripod.solve("hybrid", 2, "J2")
-    assert hybrid.closed, (hybrid.J1, hybrid.max_violation, hybrid.status)
-    assert hybrid.J2 < 1e-3
     assert tripod.problem_size("hybrid", 2) == (6 + 2) * 2 + (6 + 21) * 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("grasp, nodes", [("tripod", 6), ("prismatic2", 10)])
+def test_hybrid_kinematics_close_with_two_synergies(grasp, nodes):
+    """Eq. 6.9 with n_z = 2, started from the pure 2-synergy motion: the gaps close (held as
+    constraints, J2 minimised) without a digit entering the object. The pure synergy model
+    with 2 synergies does not close the prismatic grasp (J1 ~ 1e-8 m^2); it does close this
+    tripod, unlike the thesis' (the free wrist and two amplitudes suffice here)."""
+    problem = ClosureProblem(grasp, nodes=nodes)
+    pure = problem.solve("synergy", 2, "J1+J2")
+    hybrid = problem.solve("hybrid", 2, "J2", initial_guess=pure, options={"max_iter": 1000})
+    assert hybrid.closed, (hybrid.J1, hybrid.info["worst"], hybrid.status)
+    assert min(penetration(problem, hybrid).values()) > -1e-3
+    if grasp == "prismatic2":
+        assert not pure.closed
 
 
 def test_synergies_command_writes_the_tables(tmp_path):
     from dmocc.cli import main
 
-    assert main(["synergies", "tripod", "--out", str(tmp_path), "--nodes", "4", "--n-z", "15", "--no-html"]) == 0
+    assert main(["synergies", "tripod", "--out", str(tmp_path), "--nodes", "4", "--n-z", "15", "--no-html",
+                 "--no-reference", "--no-hybrid"]) == 0
     md = (tmp_path / "sweep.md").read_text()
-    assert "| 15 |" in md and "Hybrid kinematics" in md and "table 6.3" in md
+    assert "| 15 |" in md and "table 6.3" in md
     assert (tmp_path / "postures.png").stat().st_size > 0

@@ -140,7 +140,8 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
 
 def thumb(workers: int = 2, out_dir: str | Path | None = None) -> dict:
     """The five thumb models of thesis table 2.2 (base, variant_1..4), maximum and grasp RoM,
-    13^5 postures each: wall time of the whole computation on ``workers`` processes, and,
+    13^5 postures each: wall time of the clouds and their alpha-shape volumes (without the
+    study's containment check and extra volumes) on ``workers`` processes, and,
     for the base model's maximum RoM, the alpha-shape volume of the thinned cloud against
     the full one (the price of the default 1 mm thinning)."""
     from dmocc import thumb_workspace as tw
@@ -149,7 +150,7 @@ def thumb(workers: int = 2, out_dir: str | Path | None = None) -> dict:
     from hand_models.workspace import rom_grid, tip_cloud
 
     models = ("base", "variant_1", "variant_2", "variant_3", "variant_4")
-    settings = tw.WorkspaceSettings()
+    settings = tw.WorkspaceSettings(extras=False)  # clouds and volumes only (the study adds its checks)
     print(f"thumb workspace: {len(models)} models x 2 RoMs x {settings.divisions ** 5} postures, "
           f"{workers} workers", flush=True)
     t0 = time.perf_counter()

@@ -54,6 +54,7 @@ class WorkspaceSettings:
     divisions: int = 13
     alpha: float = 0.005
     resolution: float | None = 0.00125
+    extras: bool = True  # containment check, internal rotation, unclipped grasp volume, meshes
 
 
 def rom_limits(model, kind: str) -> np.ndarray:
@@ -85,6 +86,9 @@ def _max_task(name: str, s: WorkspaceSettings) -> dict:
     theta = rom_grid(rom_limits(model, "maximum"), s.divisions)
     cloud = tip_cloud(model, theta, "thumb_tip")
     shape = alpha_shape(cloud, s.alpha, s.resolution)
+    if not s.extras:
+        return {"model": name, "rom": "maximum", "points": len(cloud), "volume": shape.volume,
+                "seconds": time.perf_counter() - t0}
     out = {"model": name, "rom": "maximum", "points": len(cloud), "volume": shape.volume,
            "hull_volume": ConvexHull(cloud).volume,
            "internal_rotation_max": float(np.max(np.abs(internal_rotation(model, "thumb_metacarpal", theta)))),
@@ -109,6 +113,9 @@ def _grasp_task(name: str, s: WorkspaceSettings) -> dict:
     model = load_hand(f"thumb_{name}")
     cloud = tip_cloud(model, rom_grid(rom_limits(model, "grasp"), s.divisions), "thumb_tip")
     shape = alpha_shape(cloud, s.alpha, s.resolution)
+    if not s.extras:
+        return {"model": name, "rom": "grasp", "points": len(cloud), "volume": shape.volume,
+                "seconds": time.perf_counter() - t0}
     table = tip_cloud(model, rom_grid(rom_limits(model, "grasp_table"), s.divisions), "thumb_tip")
     return {"model": name, "rom": "grasp", "points": len(cloud), "volume": shape.volume,
             "table_volume": alpha_shape(table, s.alpha, s.resolution).volume,

@@ -5,6 +5,10 @@ integrator
     10 000 steps of 1 ms: energy error of the variational integrator and of an
     explicit fourth-order Runge-Kutta integration of Pinocchio's ABA with the
     same step, printed and plotted; and the steps per second of ``simulate``.
+    Then the full hand with a free wrist, no gravity and no torques, from a random
+    velocity: the deviation of linear and angular momentum from their initial values
+    for both integrators (the DEL conserves them to round-off, discrete Noether theorem;
+    RK4 drifts), printed and plotted.
 """
 
 from __future__ import annotations
@@ -41,8 +45,82 @@ def _rk4_energy(model, theta0, v0, dt, n_steps):
     return out, time.perf_counter() - t0
 
 
-def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: float = 1e-3, seed: int = 5) -> dict:
-    """Energy behaviour and speed of the DEL integrator against RK4 (Pinocchio ABA)."""
+def _rk4_momenta(model, theta0, v0, dt, n_steps):
+    """RK4 of Pinocchio's ABA without gravity; linear and angular momentum about the
+    origin (centroidal momentum moved from the centre of mass) at every step."""
+    m = model.pin_model.copy()
+    m.gravity.linear[:] = 0.0
+    data = m.createData()
+
+    def acc(q, v):
+        return pin.aba(m, data, q, v, np.zeros(model.nu))
+
+    def momenta(q, v):
+        hg = pin.computeCentroidalMomentum(m, data, q, v)
+        c = pin.centerOfMass(m, data, q)
+        return hg.linear.copy(), hg.angular + np.cross(c, hg.linear)
+
+    q, v = theta0.copy(), v0.copy()
+    lin, ang = np.empty((n_steps + 1, 3)), np.empty((n_steps + 1, 3))
+    lin[0], ang[0] = momenta(q, v)
+    for n in range(n_steps):
+        k1q, k1v = v, acc(q, v)
+        k2q, k2v = v + dt / 2 * k1v, acc(pin.integrate(m, q, dt / 2 * k1q), v + dt / 2 * k1v)
+        k3q, k3v = v + dt / 2 * k2v, acc(pin.integrate(m, q, dt / 2 * k2q), v + dt / 2 * k2v)
+        k4q, k4v = v + dt * k3v, acc(pin.integrate(m, q, dt * k3q), v + dt * k3v)
+        q = pin.integrate(m, q, dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q))
+        v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        lin[n + 1], ang[n + 1] = momenta(q, v)
+    return lin, ang
+
+
+def _momentum_run(n_steps: int, dt: float, seed: int) -> tuple[dict, dict]:
+    """Free-floating full hand, no gravity: momentum deviation of DEL and RK4."""
+    from dmocc.simulate import simulate
+    from hand_models import load_hand
+
+    model = load_hand("full_hand")
+    rng = np.random.default_rng(seed)
+    theta0, v0 = model.random_theta(rng), rng.standard_normal(model.nu)
+    print(f"full hand, free wrist, no gravity: {n_steps} steps of {dt * 1e3:g} ms ...", flush=True)
+    traj = simulate(model, theta0, v0, dt, n_steps, gravity=(0.0, 0.0, 0.0), progress=True)
+    rk_lin, rk_ang = _rk4_momenta(model, theta0, v0, dt, n_steps)
+    series = {"t": traj.t,
+              "del": (traj.linear_momentum - traj.linear_momentum[0],
+                      traj.angular_momentum - traj.angular_momentum[0]),
+              "rk4": (rk_lin - rk_lin[0], rk_ang - rk_ang[0])}
+    report = {"momentum_model": model.name, "momentum_steps": n_steps,
+              "initial_linear_momentum_norm": float(np.linalg.norm(traj.linear_momentum[0])),
+              "initial_angular_momentum_norm": float(np.linalg.norm(traj.angular_momentum[0]))}
+    for name in ("del", "rk4"):
+        lin, ang = series[name]
+        report[f"{name}_linear_momentum_deviation_max"] = float(np.max(np.linalg.norm(lin, axis=1)))
+        report[f"{name}_angular_momentum_deviation_max"] = float(np.max(np.linalg.norm(ang, axis=1)))
+    return report, series
+
+
+def _momentum_figure(series: dict, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, k, name, unit in ((axes[0], 0, "linear momentum", "kg m/s"),
+                              (axes[1], 1, "angular momentum about the origin", "kg m$^2$/s")):
+        for key, label in (("del", "variational (midpoint DEL)"), ("rk4", "explicit RK4 (Pinocchio ABA)")):
+            dev = np.linalg.norm(series[key][k], axis=1)
+            ax.semilogy(series["t"], np.maximum(dev, 1e-18), label=label)
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel(f"|deviation from initial| ({unit})")
+        ax.set_title(name)
+        ax.legend()
+    fig.suptitle("full hand, free wrist, no gravity or torques")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: float = 1e-3, seed: int = 5,
+               momentum_steps: int = 3_000) -> dict:
+    """Energy and momentum behaviour and speed of the DEL integrator against RK4 (Pinocchio ABA)."""
     from dmocc.simulate import simulate
     from hand_models import load_hand
 
@@ -65,6 +143,8 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
         "rk4_energy_error_max": float(np.max(np.abs(e_rk))),
         "rk4_energy_drift_last_minus_first_tenth": float(e_rk[-tenth:].mean() - e_rk[:tenth].mean()),
     }
+    momentum_report, series = _momentum_run(momentum_steps, dt, seed)
+    report.update(momentum_report)
     for key, value in report.items():
         print(f"  {key:42s} {value}")
     if out_dir is not None:
@@ -85,8 +165,10 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
         fig.tight_layout()
         fig.savefig(out / "integrator_energy.png", dpi=120)
         plt.close(fig)
+        _momentum_figure(series, out / "integrator_momentum.png")
         (out / "integrator_benchmark.json").write_text(json.dumps(report, indent=2))
-        print(f"wrote {out / 'integrator_energy.png'} and {out / 'integrator_benchmark.json'}")
+        print(f"wrote {out / 'integrator_energy.png'}, {out / 'integrator_momentum.png'} and "
+              f"{out / 'integrator_benchmark.json'}")
     return report
 
 

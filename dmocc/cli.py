@@ -337,7 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures",
                        description="Benchmarks print speed and accuracy figures (never pass/fail). "
-                                   "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand; "
+                                   "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand, and "
+                                   "momentum conservation on the free-floating full hand (figures with --out); "
                                    "grasp: solve time per scenario and objective, and IPOPT vs SQP on J0; "
                                    "thumb: the five thumb models of table 2.2, both RoMs, 13^5 points each, and the "
                                    "volume change due to thinning the clouds; runner: speed-up of 2 workers over 1 "

@@ -224,3 +224,18 @@ def test_frictionless_contacts_keep_the_digit_points_on_the_surface(models):
     worst = max(float(np.max(np.abs(np.asarray(g_c(traj.q[k], traj.q_obj[k]))))) for k in range(len(traj.t)))
     assert worst < 1e-10
     assert np.linalg.norm(traj.q_obj[-1, :3] - traj.q_obj[0, :3]) > 1e-6  # the object was pushed
+
+
+def test_integrator_benchmark_writes_energy_and_momentum_figures(tmp_path):
+    """The benchmark's figures exist, and its momentum run shows the discrete Noether
+    theorem against RK4: DEL momenta stay at round-off, far below RK4's drift."""
+    from dmocc import bench
+
+    report = bench.integrator(tmp_path, n_steps=200, momentum_steps=100)
+    for name in ("integrator_energy.png", "integrator_momentum.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert "del_angular_momentum_deviation_max" in (tmp_path / "integrator_benchmark.json").read_text()
+    for kind in ("linear", "angular"):
+        scale = report[f"initial_{kind}_momentum_norm"]
+        assert report[f"del_{kind}_momentum_deviation_max"] < 1e-12 * scale
+        assert report[f"del_{kind}_momentum_deviation_max"] < report[f"rk4_{kind}_momentum_deviation_max"]

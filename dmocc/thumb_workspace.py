@@ -13,8 +13,12 @@ against a maximum of 10 deg, grasp adduction 23 deg against 15 deg). A posture b
 the maximum RoM cannot be reached, so the grasp RoM is clipped to the maximum RoM
 ("grasp"); the volume of the range as printed ("grasp_table", which is what the
 thesis' volumes match) is reported beside it. Whether the grasp cloud lies inside the
-maximum-RoM shape is measured: the fraction of its points inside, and how far the
-others are from the maximum cloud (the sampling gap of the grid).
+maximum-RoM shape is measured: the fraction of its points strictly inside, and how far
+the others are from the shape's boundary surface. Those others lie on the workspace's
+curved boundary, where the shape's flat facets are chords of it, and thinning moves the
+facets in by up to the thinning resolution: a grasp cloud counts as inside when every
+point is inside or within ``resolution`` (or, unthinned, within a tenth of ``alpha``) of
+the surface.
 
 Writes ``table_2_2.md`` / ``.csv`` (with the thesis' values), ``report.md``,
 ``alpha_shapes.npz`` (boundary meshes, reopenable), ``fig_2_7_point_cloud.png`` and
@@ -57,6 +61,13 @@ class WorkspaceSettings:
     extras: bool = True  # containment check, internal rotation, unclipped grasp volume, meshes
 
 
+def containment_tolerance(s: WorkspaceSettings) -> float:
+    """Distance (m) from the maximum-RoM shape's surface within which a grasp-cloud point
+    outside the shape still counts as inside: the thinning resolution (facets move in by
+    up to one thinning cube), or alpha / 10 for unthinned clouds (chord sagitta)."""
+    return s.resolution if s.resolution else s.alpha / 10
+
+
 def rom_limits(model, kind: str) -> np.ndarray:
     """Joint limits (rad, one row per DoF in ``theta`` order) of table 2.1's ``kind`` RoM:
     "maximum", "grasp" (clipped to the maximum) or "grasp_table" (as printed)."""
@@ -77,8 +88,6 @@ def rom_limits(model, kind: str) -> np.ndarray:
 
 def _max_task(name: str, s: WorkspaceSettings) -> dict:
     """Maximum-RoM shape of one model, and the grasp clouds checked against it."""
-    from scipy.spatial import cKDTree
-
     from hand_models import load_hand
 
     t0 = time.perf_counter()
@@ -97,9 +106,10 @@ def _max_task(name: str, s: WorkspaceSettings) -> dict:
     if s.resolution:
         grasp = grasp[thin(grasp, s.resolution)]
     inside = shape.contains(grasp)
-    gap = cKDTree(shape.points).query(grasp[~inside])[0] if np.any(~inside) else np.zeros(1)
+    gap = shape.surface_distance(grasp[~inside]) if np.any(~inside) else np.zeros(1)
     out["grasp_inside_fraction"] = float(inside.mean())
     out["grasp_outside_max_distance"] = float(gap.max())
+    out["grasp_inside_tolerance"] = containment_tolerance(s)
     if name == "base":
         out["cloud_sample"] = cloud[np.random.default_rng(0).choice(len(cloud), min(20000, len(cloud)), replace=False)]
     out["seconds"] = time.perf_counter() - t0
@@ -161,6 +171,8 @@ def write(results: dict[str, dict], settings: WorkspaceSettings, out: Path) -> N
                      "hull_grasp_cm3": r["grasp"]["hull_volume"] * 1e6,
                      "grasp_inside_max": r["maximum"]["grasp_inside_fraction"],
                      "grasp_outside_max_mm": r["maximum"]["grasp_outside_max_distance"] * 1e3,
+                     "grasp_inside_within_tolerance": bool(r["maximum"]["grasp_outside_max_distance"]
+                                                           <= r["maximum"]["grasp_inside_tolerance"]),
                      "mc1_internal_rotation_max_deg": np.degrees(r["maximum"]["internal_rotation_max"])})
     with open(out / "table_2_2.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -184,16 +196,20 @@ def write(results: dict[str, dict], settings: WorkspaceSettings, out: Path) -> N
         md.append(f"| {row['model']} | {row['volume_max_cm3']:.1f} | {row['volume_grasp_cm3']:.1f} | "
                   f"{row['reduction_percent']:.1f} | {row['volume_grasp_table_cm3']:.1f}, "
                   f"{row['reduction_table_percent']:.1f} | {ref} | {row['hull_max_cm3']:.1f} | "
-                  f"{100 * row['grasp_inside_max']:.2f} % (outside by <= {row['grasp_outside_max_mm']:.2f} mm) | "
+                  f"{'yes' if row['grasp_inside_within_tolerance'] else 'NO'}: "
+                  f"{100 * row['grasp_inside_max']:.2f} % strictly, the rest <= {row['grasp_outside_max_mm']:.2f} mm "
+                  f"from the surface | "
                   f"{row['mc1_internal_rotation_max_deg']:.3g} |")
     md += ["", "Variants 1-4 stand in for Santos & Valero-Cuevas' types I-IV, whose tables are not "
            "available (see `hand_models/params/thumb_models.toml`); the thesis column pairs them by number only.",
            "", "- The grasp RoM is table 2.1's clipped to the maximum RoM, which it exceeds at the MCP "
            "(extension 23 deg vs 10 deg, adduction 23 deg vs 15 deg); 'as printed' keeps the table's values, "
            "as the thesis did.",
-           "- 'grasp cloud inside max shape': the fraction of the grasp cloud's points (thinned like the shapes) "
-           "inside the maximum-RoM alpha shape; 'outside by': the largest distance from one of the others to the "
-           "nearest point of the maximum cloud, i.e. within the sampling gap of the 13-division grid.",
+           "- 'grasp cloud inside max shape': yes when every point of the grasp cloud (thinned like the shapes) "
+           "lies in the maximum-RoM alpha shape or within "
+           f"{containment_tolerance(settings) * 1e3:g} mm of its surface; the fraction strictly inside and the "
+           "largest distance of the others from the surface follow. The others lie on the workspace's curved "
+           "boundary, of which the shape's flat facets are chords moved in by the thinning.",
            "- MC1 internal rotation: the third Cardan angle (eq. 4.36) of the metacarpal relative to the "
            "trapezium over the maximum RoM; zero to round-off for the universal joint."]
     (out / "table_2_2.md").write_text("\n".join(md) + "\n")

@@ -83,6 +83,56 @@ class AlphaShape:
         simplex = self.delaunay.find_simplex(np.asarray(query, float))
         return (simplex >= 0) & self.inside[np.maximum(simplex, 0)]
 
+    def surface_distance(self, query: np.ndarray, candidates: int = 24) -> np.ndarray:
+        """Distance from each query point to the shape's boundary surface (an upper bound:
+        the smallest exact point-triangle distance over the boundary triangles incident to
+        the ``candidates`` boundary vertices nearest to the point; exact wherever the
+        nearest triangle touches one of them, which is the rule on fine meshes)."""
+        from scipy.spatial import cKDTree
+
+        q = np.asarray(query, float).reshape(-1, 3)
+        faces = self.boundary_faces()
+        if len(faces) == 0 or len(q) == 0:
+            return np.full(len(q), np.inf)
+        vertices = np.unique(faces)
+        k = min(candidates, len(vertices))
+        near = vertices[cKDTree(self.points[vertices]).query(q, k=k)[1].reshape(len(q), k)]
+        # boundary triangles incident to each vertex, as a CSR list
+        order = np.argsort(faces.ravel(), kind="stable")
+        owner = faces.ravel()[order]
+        start = np.searchsorted(owner, np.arange(len(self.points) + 1))
+        best = np.full(len(q), np.inf)
+        for j in range(k):
+            v = near[:, j]
+            counts = start[v + 1] - start[v]
+            rows = np.repeat(np.arange(len(q)), counts)
+            offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+            tri_index = order[np.repeat(start[v], counts) + offsets] // 3
+            d = point_triangle_distance(q[rows], self.points[faces[tri_index]])
+            np.minimum.at(best, rows, d)
+        return best
+
+
+def point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Euclidean distance from points ``p`` (n, 3) to triangles ``tri`` (n, 3, 3), pairwise:
+    the foot of the perpendicular where it falls inside the triangle, else the nearest
+    point of its three edges."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b - a, c - a)
+    nn = np.einsum("ij,ij->i", n, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        foot = p - (np.einsum("ij,ij->i", p - a, n) / nn)[:, None] * n
+        inside = np.ones(len(p), bool)
+        for u, v in ((a, b), (b, c), (c, a)):  # same side of every edge as the normal says
+            inside &= np.einsum("ij,ij->i", np.cross(v - u, foot - u), n) >= 0
+    best = np.where(inside & (nn > 0), np.linalg.norm(p - foot, axis=1), np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        e = v - u
+        ee = np.maximum(np.einsum("ij,ij->i", e, e), 1e-300)
+        t = np.clip(np.einsum("ij,ij->i", p - u, e) / ee, 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(p - (u + t[:, None] * e), axis=1))
+    return best
+
 
 def alpha_shape(points: np.ndarray, alpha: float, resolution: float | None = None) -> AlphaShape:
     """The alpha shape of ``points`` (n x 3) with radius ``alpha`` (``np.inf``: the convex hull),

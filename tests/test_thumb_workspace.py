@@ -55,6 +55,16 @@ def test_circumradius_of_a_regular_tetrahedron():
     assert circumradii(p, np.array([[0, 1, 2, 3]]))[0] == pytest.approx(np.sqrt(8) * np.sqrt(6) / 4)
 
 
+def test_surface_distance_of_a_cube_is_analytic():
+    """Convex hull of a 11^3 grid on the unit cube: distance to the surface from points
+    over a face (to the plane), beside an edge and a corner (to them), and inside."""
+    g = np.linspace(0.0, 1.0, 11)
+    shape = alpha_shape(np.array(np.meshgrid(g, g, g)).reshape(3, -1).T, np.inf)
+    q = np.array([[0.5, 0.5, 1.3], [1.2, 1.2, 0.5], [1.1, 1.1, 1.1], [0.5, 0.5, 0.9], [0.31, -0.05, 0.2]])
+    expected = [0.3, np.hypot(0.2, 0.2), np.sqrt(3) * 0.1, 0.1, 0.05]
+    assert np.allclose(shape.surface_distance(q), expected, atol=1e-12)
+
+
 def test_alpha_shape_contains_its_inside_and_not_its_outside(rng):
     ball = rng.standard_normal((20000, 3))
     ball *= (rng.random(20000) ** (1 / 3) / np.linalg.norm(ball, axis=1))[:, None]
@@ -119,15 +129,16 @@ def test_grasp_rom_is_clipped_to_the_maximum_rom():
 def test_base_thumb_workspace_is_of_the_thesis_order():
     """Base model, 13 divisions per DoF as the thesis: maximum-RoM volume a few hundred cm^3
     (thesis 386), grasp reduction between 60 and 85 % (thesis 74.3); the grasp cloud lies in
-    the maximum shape up to the sampling gap of the grid (the IP step of 80/12 deg on the
-    30 mm distal phalanx alone moves the tip 3.5 mm)."""
+    the maximum shape: most points strictly inside, the others on its boundary, within one
+    thinning cube (1.25 mm) of the facets, far less than alpha (5 mm) or one grid step of
+    the IP joint alone (80/12 deg on the 30 mm distal phalanx: 3.5 mm)."""
     r = compute(("base",), WorkspaceSettings(), workers=1, progress=lambda s: None)["base"]
     vmax, vgrasp = r["maximum"]["volume"] * 1e6, r["grasp"]["volume"] * 1e6
     assert 200 < vmax < 600
     assert 60 < 100 * (1 - vgrasp / vmax) < 85
     assert 60 < 100 * (1 - r["grasp"]["table_volume"] * 1e6 / vmax) < 85
     assert r["maximum"]["grasp_inside_fraction"] > 0.95
-    assert r["maximum"]["grasp_outside_max_distance"] < 3.5e-3
+    assert r["maximum"]["grasp_outside_max_distance"] <= r["maximum"]["grasp_inside_tolerance"] == 1.25e-3
     assert r["maximum"]["hull_volume"] > r["maximum"]["volume"]
 
 

@@ -196,6 +196,8 @@ def _run_study(args: argparse.Namespace) -> int:
     rows = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed)
     failed = [r["task"] for r in rows if not r["success"]]
     print(f"catalogue: {Path(args.out) / 'catalogue.csv'} ({len(rows)} tasks, {len(failed)} failed)")
+    if rows:
+        print((Path(args.out) / "summary.md").read_text(), end="")
     return 1 if failed else 0
 
 

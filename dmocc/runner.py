@@ -392,7 +392,55 @@ def write_catalogue(study: Study, out: Path) -> list[dict]:
     table = pa.table({c: [r.get(c) for r in rows] for c in columns})
     pq.write_table(table, out / "catalogue.parquet")
     _plot(study, rows, out)
+    (out / "summary.md").write_text(summary(study, rows))
     return rows
+
+
+def _stats(values) -> str:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    if len(v) == 0:
+        return "- | - | - | - | - | -"
+    p5, p50, p95 = np.percentile(v, [5, 50, 95])
+    sd = v.std(ddof=1) if len(v) > 1 else 0.0
+    return f"{v.mean():.4g} | {sd:.3g} | {v.min():.4g} | {p5:.4g} / {p50:.4g} / {p95:.4g} | {v.max():.4g} | {len(v)}"
+
+
+def summary(study: Study, rows: list[dict]) -> str:
+    """The study's distributions as Markdown: for a thumb-workspace study the volumes
+    (mean, standard deviation, range, 5/50/95th percentiles) and each drawn parameter's
+    correlation with them; for a grasp study, per objective, successes, objective values
+    and solve times."""
+    ok = [r for r in rows if r["success"]]
+    head = "| quantity | mean | sd | min | p5 / p50 / p95 | max | n |\n|---|---|---|---|---|---|---|"
+    md = [f"# {study.name}: summary of {len(rows)} tasks ({len(rows) - len(ok)} failed)", "",
+          f"Seed {study.seed}; catalogue in catalogue.csv / catalogue.parquet, histogram or scatter in catalogue.png.", ""]
+    if study.kind == "thumb_workspace":
+        md += [head]
+        for key, label in (("volume_max_cm3", "alpha-shape volume, maximum RoM (cm^3)"),
+                           ("volume_grasp_cm3", "alpha-shape volume, grasp RoM (cm^3)"),
+                           ("reduction_percent", "reduction (%)")):
+            md.append(f"| {label} | {_stats(r[key] for r in ok)} |")
+        params = sorted({k for r in ok for k in r if k.startswith("param.")})
+        if len(ok) > 2 and params:
+            md += ["", "Pearson correlation of each drawn parameter with the volumes:", "",
+                   "| parameter | range drawn | r with V max | r with V grasp |", "|---|---|---|---|"]
+            for k in params:
+                x = np.array([r[k] for r in ok], float)
+                cells = []
+                for key in ("volume_max_cm3", "volume_grasp_cm3"):
+                    y = np.array([r[key] for r in ok], float)
+                    cells.append(f"{np.corrcoef(x, y)[0, 1]:+.2f}" if x.std() > 0 and y.std() > 0 else "-")
+                md.append(f"| {k.removeprefix('param.')} | {x.min():.4g} - {x.max():.4g} | {cells[0]} | {cells[1]} |")
+    else:
+        md += [head.replace("quantity", "objective: quantity")]
+        for obj in sorted({r["objective"] for r in rows}):
+            sub = [r for r in rows if r["objective"] == obj]
+            good = [r for r in sub if r["success"]]
+            value_key = "J1" if obj == "J0" else obj
+            md.append(f"| {obj}: successes | {len(good)} of {len(sub)} | | | | | |")
+            md.append(f"| {obj}: {value_key} | {_stats(r[value_key] for r in good)} |")
+            md.append(f"| {obj}: solve time (s) | {_stats(r['solve_time'] for r in sub)} |")
+    return "\n".join(md) + "\n"
 
 
 def _plot(study: Study, rows: list[dict], out: Path) -> None:

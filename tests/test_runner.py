@@ -106,6 +106,9 @@ def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(t
     assert len(set(vols)) == 4 and all(100 < v < 600 for v in vols)  # the anatomy changes the workspace
     assert (tmp_path / "out" / "tasks" / rows[0]["task"] / "thumb.urdf").is_file()
     assert (tmp_path / "out" / "catalogue.png").stat().st_size > 0
+    summary = (tmp_path / "out" / "summary.md").read_text()
+    mean_line = next(line for line in summary.splitlines() if line.startswith("| alpha-shape volume, maximum"))
+    assert float(mean_line.split("|")[2]) == pytest.approx(np.mean(vols), rel=1e-3)
 
 
 def test_bad_study_files_are_refused(tmp_path):

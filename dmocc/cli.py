@@ -177,7 +177,7 @@ def _synergies(args: argparse.Namespace) -> int:
         print("dmocc: --n-z values must be between 1 and 15", file=sys.stderr)
         return 2
     run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html,
-              reference=not args.no_reference, hybrid=not args.no_hybrid)
+              reference=not args.no_reference, hybrid=not args.no_hybrid, start=args.start)
     print((Path(args.out) / "sweep.md").read_text())
     return 0
 
@@ -322,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-html", action="store_true", help="skip the HTML animations")
     p.add_argument("--no-reference", action="store_true", help="skip the independent-joint reference solves")
     p.add_argument("--no-hybrid", action="store_true", help="skip the hybrid kinematics (n_z = 2)")
+    p.add_argument("--start", choices=["mean", "reference"], default="mean",
+                   help="start posture: Santello's mean posture (default; the synergies are directions about it) "
+                        "or the hand's open reference posture")
     p.set_defaults(func=_synergies)
 
     p = sub.add_parser("run-study", help="run or resume a study file: many solves on a process pool or Dask",

@@ -6,7 +6,9 @@ mean posture ``qm`` (SynGrasp's convention, flexion positive, as the full hand's
 clipped into the joint limits, the thumb at the full hand's reference posture (qm's
 thumb angles are in SynGrasp's thumb convention, outside this thumb's limits), the
 wrist at the origin. The synergies are directions about the mean posture (Santello's
-principal components), so they are applied from there:
+principal components), so they are applied from there (``start="mean"``; the thesis
+does not say where it starts, ``start="reference"`` starts from the hand's reference
+posture, the open flat hand):
 ``q_n = Fd(u_n, q_{n-1})`` (eq. 6.1), with increments
 
     synergy       u_n = B_w w_n + B_z z_n                       (eq. 6.2-6.3)
@@ -43,6 +45,7 @@ from dmocc.program import MathematicalProgram
 from hand_models import load_hand
 from synergies.santello import SynergyMap
 
+START_POSTURES = ("mean", "reference")  # Santello's mean posture, or the hand's reference (flat) posture
 _PALMAR = -1.0  # the digits' d2 points dorsally: the palmar half has rho_2 <= 0
 LENGTH = 0.01   # m: J1 is minimised in cm^2 so that its scale matches J2's
 
@@ -110,7 +113,10 @@ class ClosureResult:
 class ClosureProblem:
     """The closure program of one grasp on the full hand (built once; see module doc)."""
 
-    def __init__(self, grasp: str | ClosureGrasp, nodes: int = 10, hand: str = "full_hand"):
+    def __init__(self, grasp: str | ClosureGrasp, nodes: int = 10, hand: str = "full_hand", start: str = "mean"):
+        if start not in START_POSTURES:
+            raise ValueError(f"start must be one of {START_POSTURES}, not {start!r}")
+        self.start = start
         self.grasp = GRASPS[grasp] if isinstance(grasp, str) else grasp
         if self.grasp.shape not in ("cylinder", "sphere"):
             raise ValueError(f"grasp {self.grasp.name}: shape must be 'cylinder' or 'sphere'")
@@ -191,6 +197,8 @@ class ClosureProblem:
 
         pm = self.model.pin_model
         theta = self.model.theta_ref.copy()
+        if self.start == "reference":
+            return theta
         qm = dict(zip(ROW_JOINTS, santello_mean_posture()))
         for j in self.model.moving_joints:
             for pj, name in zip(j.pin_joints, j.urdf_joints):

@@ -63,13 +63,14 @@ def penetration(problem: ClosureProblem, result: ClosureResult) -> dict[str, flo
 
 def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15, 0, -1),
               progress: Callable[[str], None] = print, html: bool = True, reference: bool = True,
-              hybrid: bool = True) -> dict:
-    """The whole chapter 6 experiment for one grasp; returns the rows written. With ``html``
+              hybrid: bool = True, start: str = "mean") -> dict:
+    """The whole chapter 6 experiment for one grasp, from the ``start`` posture ("mean":
+    Santello's mean posture, "reference": the open hand); returns the rows written. With ``html``
     the closing motions of the 15-synergy and the hybrid solutions are exported as
     self-contained HTML animations (``dmocc.viewer``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    problem = ClosureProblem(grasp, nodes)
+    problem = ClosureProblem(grasp, nodes, start=start)
     t0 = time.perf_counter()
     rows, results = [], {}
 
@@ -115,12 +116,14 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
         w.writeheader()
         for r in rows:
             w.writerow({k: repr(v) if isinstance(v, float) else v for k, v in r.items()})
-    (out / "sweep.json").write_text(json.dumps({"grasp": grasp, "nodes": problem.N, "rows": rows, "sizes": sizes},
+    (out / "sweep.json").write_text(json.dumps({"grasp": grasp, "nodes": problem.N, "start": start, "rows": rows,
+                                                "sizes": sizes},
                                                indent=1))
     by = {(r["kinematics"], r["n_z"], r["objective"]): r for r in rows}
     table = "6.1" if grasp == "prismatic2" else "6.2"
     md = [f"# Synergy sweep: {problem.grasp.description} (cf. thesis table {table})", "",
-          f"Full hand (free wrist + 21 finger DoF), {problem.N} nodes, contacts on "
+          f"Full hand (free wrist + 21 finger DoF), {problem.N} nodes, starting from "
+          f"{'Santello' + chr(39) + 's mean posture' if start == 'mean' else 'the open reference posture'}, contacts on "
           f"{', '.join(problem.grasp.contacts)}; object radius free within +-20 %. J1 in m^2 (eq. 6.4), J2 "
           "dimensionless (eq. 6.5); 'not closed': J1 >= 1e-10 m^2 or a constraint violated by more than 1e-6 (cm). "
           "'closest digit': smallest coal distance of any digit cylinder to the object at the final posture "

@@ -48,11 +48,25 @@ def test_synergy_map_is_linear_and_zero_leaves_the_posture(rng):
         SynergyMap(model, 16)
     with pytest.raises(ValueError, match="no joints .* for the Santello rows"):
         SynergyMap(load_hand("two_finger"), 2)
+    with pytest.raises(ValueError, match="start must be one of"):
+        ClosureProblem("tripod", nodes=4, start="flat")
 
 
 @pytest.fixture(scope="module")
 def tripod():
     return ClosureProblem("tripod", nodes=4)
+
+
+def test_start_postures(tripod):
+    """"mean": the fingers at Santello's mean posture (index PIP flexed as qm says); the
+    thumb and wrist at the reference. "reference" would start at the open hand."""
+    from synergies.santello import santello_mean_posture
+
+    model = tripod.model
+    pm = model.pin_model
+    iq = pm.idx_qs[pm.getJointId("index_pip")]
+    qm = santello_mean_posture()[ROW_JOINTS.index("index_pip")]
+    assert tripod.theta0[iq] == pytest.approx(qm) and abs(qm - model.theta_ref[iq]) > 0.1
 
 
 def test_tripod_closes_with_all_fifteen_synergies_without_penetration(tripod):

@@ -22,7 +22,7 @@ sweep over ``n_z`` builds it once. Further unknowns: the contact points ``rho_i`
 the digit cylinders (eq. 3.31, palmar half, within the length) and the object radius
 (within +-20 % of its nominal value). Joint limits hold at every node.
 
-At the last node, three points on the axis of every digit cylinder keep the digit
+At the last node, five points on the axis of every digit cylinder keep the digit
 and object radii apart (less 0.5 mm), so that no digit passes through the object;
 not for "J1" alone, which the thesis solves without them (and shows penetrating).
 Objectives at the last node: gap closure ``J1 = sum |g_i|^2`` (eq. 6.4, m^2), ``g_i``
@@ -228,9 +228,13 @@ class ClosureProblem:
         return qb[0:3] + rc[0] * qb[3:6] + rc[1] * qb[6:9] + rc[2] * qb[9:12], qb
 
     def _clearance(self, q):
-        """Distance from the object of three points (ends and middle) on the axis of every
+        """Distance from the object of five points (ends, middle, quarters) on the axis of every
         digit cylinder, minus the object and digit radii, with a 0.5 mm allowance: >= 0 keeps
-        the digits out of the object (their round ends slightly conservative)."""
+        the digits out of the object to 0.5 mm at the points; between two points a quarter
+        length ``l/4`` apart the axis can come closer by at most
+        ``rho - sqrt(rho^2 - (l/8)^2)``, ``rho`` the sum of the radii (0.17 mm for a 25 mm
+        phalanx of radius 8 mm on a 20 mm sphere; with three points it was 0.7 mm, and coal measured
+        1.1 mm)."""
         centre = np.asarray(self.grasp.centre, float)
         axis = np.asarray(self.grasp.axis, float) / np.linalg.norm(self.grasp.axis)
         rows = []
@@ -239,7 +243,7 @@ class ClosureProblem:
                 continue
             r, h = b.cylinder
             qb = q[12 * b.index:12 * b.index + 12]
-            for s in (-1.0, 0.0, 1.0):
+            for s in (-1.0, -0.5, 0.0, 0.5, 1.0):
                 d = qb[0:3] + s * h * qb[9:12] - centre
                 if self.grasp.shape == "cylinder":
                     d = d - ca.dot(d, axis) * axis

@@ -29,6 +29,9 @@ THESIS = {  # thesis tables 6.1 (prismatic2) and 6.2 (tripod): n_z -> (J1+J2, J1
 }
 
 
+START_TEXT = {"mean": "Santello's mean posture", "reference": "the open reference posture"}
+
+
 def penetration(problem: ClosureProblem, result: ClosureResult) -> dict[str, float]:
     """Signed distance (m, negative = penetration) from each digit cylinder of the hand to
     the object at the final posture, with coal."""
@@ -94,8 +97,8 @@ def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15,
     if hybrid:
         if "synergy n_z=2 J1+J2" not in results:
             record(problem.solve("synergy", 2, "J1+J2"), "synergy n_z=2 J1+J2")
-        start = results["synergy n_z=2 J1+J2"]  # the hybrid problem starts from the 2-synergy motion
-        record(problem.solve("hybrid", 2, "J2", initial_guess=start, options={"max_iter": 1000}), "hybrid n_z=2 J2")
+        warm = results["synergy n_z=2 J1+J2"]  # the hybrid problem starts from the 2-synergy motion
+        record(problem.solve("hybrid", 2, "J2", initial_guess=warm, options={"max_iter": 1000}), "hybrid n_z=2 J2")
     sizes = {k: problem.problem_size(k, 2) for k in ("independent", "synergy", "hybrid")}
     _write(grasp, problem, rows, results, sizes, out)
     if html:
@@ -116,14 +119,14 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
         w.writeheader()
         for r in rows:
             w.writerow({k: repr(v) if isinstance(v, float) else v for k, v in r.items()})
-    (out / "sweep.json").write_text(json.dumps({"grasp": grasp, "nodes": problem.N, "start": start, "rows": rows,
-                                                "sizes": sizes},
+    (out / "sweep.json").write_text(json.dumps({"grasp": grasp, "nodes": problem.N, "start": problem.start,
+                                                "rows": rows, "sizes": sizes},
                                                indent=1))
     by = {(r["kinematics"], r["n_z"], r["objective"]): r for r in rows}
     table = "6.1" if grasp == "prismatic2" else "6.2"
     md = [f"# Synergy sweep: {problem.grasp.description} (cf. thesis table {table})", "",
           f"Full hand (free wrist + 21 finger DoF), {problem.N} nodes, starting from "
-          f"{'Santello' + chr(39) + 's mean posture' if start == 'mean' else 'the open reference posture'}, contacts on "
+          f"{START_TEXT[problem.start]}, contacts on "
           f"{', '.join(problem.grasp.contacts)}; object radius free within +-20 %. J1 in m^2 (eq. 6.4), J2 "
           "dimensionless (eq. 6.5); 'not closed': J1 >= 1e-10 m^2 or a constraint violated by more than 1e-6 (cm). "
           "'closest digit': smallest coal distance of any digit cylinder to the object at the final posture "

@@ -21,57 +21,51 @@ import numpy as np
 import pinocchio as pin
 
 
-def _rk4_energy(model, theta0, v0, dt, n_steps):
-    m, data = model.pin_model, model.pin_model.createData()
+def _rk4(m, theta0, v0, dt, n_steps, observe):
+    """Explicit RK4 of Pinocchio's ABA (no torques) on model ``m``; ``observe(data, q, v)``
+    at every step, stacked. Returns the observations and the wall time."""
+    data = m.createData()
+    zero = np.zeros(m.nv)
 
     def acc(q, v):
-        return pin.aba(m, data, q, v, np.zeros(model.nu))
-
-    def energy(q, v):
-        return pin.computeKineticEnergy(m, data, q, v) + pin.computePotentialEnergy(m, data, q)
+        return pin.aba(m, data, q, v, zero)
 
     q, v = theta0.copy(), v0.copy()
-    out = np.empty(n_steps + 1)
-    out[0] = energy(q, v)
+    out = [observe(data, q, v)]
     t0 = time.perf_counter()
-    for n in range(n_steps):
+    for _ in range(n_steps):
         k1q, k1v = v, acc(q, v)
         k2q, k2v = v + dt / 2 * k1v, acc(pin.integrate(m, q, dt / 2 * k1q), v + dt / 2 * k1v)
         k3q, k3v = v + dt / 2 * k2v, acc(pin.integrate(m, q, dt / 2 * k2q), v + dt / 2 * k2v)
         k4q, k4v = v + dt * k3v, acc(pin.integrate(m, q, dt * k3q), v + dt * k3v)
         q = pin.integrate(m, q, dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q))
         v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        out[n + 1] = energy(q, v)
-    return out, time.perf_counter() - t0
+        out.append(observe(data, q, v))
+    return np.array(out), time.perf_counter() - t0
+
+
+def _rk4_energy(model, theta0, v0, dt, n_steps):
+    m = model.pin_model
+
+    def energy(data, q, v):
+        return pin.computeKineticEnergy(m, data, q, v) + pin.computePotentialEnergy(m, data, q)
+
+    return _rk4(m, theta0, v0, dt, n_steps, energy)
 
 
 def _rk4_momenta(model, theta0, v0, dt, n_steps):
-    """RK4 of Pinocchio's ABA without gravity; linear and angular momentum about the
-    origin (centroidal momentum moved from the centre of mass) at every step."""
+    """RK4 without gravity; linear and angular momentum about the origin (centroidal
+    momentum moved from the centre of mass) at every step, (n + 1, 2, 3)."""
     m = model.pin_model.copy()
     m.gravity.linear[:] = 0.0
-    data = m.createData()
 
-    def acc(q, v):
-        return pin.aba(m, data, q, v, np.zeros(model.nu))
-
-    def momenta(q, v):
+    def momenta(data, q, v):
         hg = pin.computeCentroidalMomentum(m, data, q, v)
         c = pin.centerOfMass(m, data, q)
-        return hg.linear.copy(), hg.angular + np.cross(c, hg.linear)
+        return np.array([hg.linear, hg.angular + np.cross(c, hg.linear)])
 
-    q, v = theta0.copy(), v0.copy()
-    lin, ang = np.empty((n_steps + 1, 3)), np.empty((n_steps + 1, 3))
-    lin[0], ang[0] = momenta(q, v)
-    for n in range(n_steps):
-        k1q, k1v = v, acc(q, v)
-        k2q, k2v = v + dt / 2 * k1v, acc(pin.integrate(m, q, dt / 2 * k1q), v + dt / 2 * k1v)
-        k3q, k3v = v + dt / 2 * k2v, acc(pin.integrate(m, q, dt / 2 * k2q), v + dt / 2 * k2v)
-        k4q, k4v = v + dt * k3v, acc(pin.integrate(m, q, dt * k3q), v + dt * k3v)
-        q = pin.integrate(m, q, dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q))
-        v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        lin[n + 1], ang[n + 1] = momenta(q, v)
-    return lin, ang
+    out, _ = _rk4(m, theta0, v0, dt, n_steps, momenta)
+    return out[:, 0], out[:, 1]
 
 
 def _momentum_run(n_steps: int, dt: float, seed: int) -> tuple[dict, dict]:

@@ -232,9 +232,9 @@ class ClosureProblem:
         digit cylinder, minus the object and digit radii, with a 0.5 mm allowance: >= 0 keeps
         the digits out of the object to 0.5 mm at the points; between two points a quarter
         length ``l/4`` apart the axis can come closer by at most
-        ``rho - sqrt(rho^2 - (l/8)^2)``, ``rho`` the sum of the radii (0.17 mm for a 25 mm
-        phalanx of radius 8 mm on a 20 mm sphere; with three points it was 0.7 mm, and coal measured
-        1.1 mm)."""
+        ``rho - sqrt(rho^2 - (l/8)^2)``, ``rho`` the sum of the radii (0.11 mm for the index's
+        20 mm distal phalanx of radius 7.5 mm on a 20 mm sphere, 0.46 mm with three points,
+        where coal measured a digit 1.1 mm inside from the open hand)."""
         centre = np.asarray(self.grasp.centre, float)
         axis = np.asarray(self.grasp.axis, float) / np.linalg.norm(self.grasp.axis)
         rows = []

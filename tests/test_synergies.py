@@ -58,8 +58,8 @@ def tripod():
 
 
 def test_start_postures(tripod):
-    """"mean": the fingers at Santello's mean posture (index PIP flexed as qm says); the
-    thumb and wrist at the reference. "reference" would start at the open hand."""
+    """"mean": the fingers at Santello's mean posture (index PIP flexed as qm says), the
+    thumb at the reference; "reference": the open hand, every joint at the reference."""
     from synergies.santello import santello_mean_posture
 
     model = tripod.model
@@ -67,6 +67,10 @@ def test_start_postures(tripod):
     iq = pm.idx_qs[pm.getJointId("index_pip")]
     qm = santello_mean_posture()[ROW_JOINTS.index("index_pip")]
     assert tripod.theta0[iq] == pytest.approx(qm) and abs(qm - model.theta_ref[iq]) > 0.1
+    thumb = pm.idx_qs[pm.getJointId("thumb_ip")]
+    assert tripod.theta0[thumb] == model.theta_ref[thumb]
+    open_hand = ClosureProblem("tripod", nodes=3, start="reference")
+    np.testing.assert_array_equal(open_hand.theta0, model.theta_ref)
 
 
 def test_tripod_closes_with_all_fifteen_synergies_without_penetration(tripod):
@@ -90,7 +94,7 @@ def test_gap_closure_alone_needs_one_synergy(tripod):
     pytest.param("prismatic2", 10, marks=pytest.mark.xfail(
         reason="open in issue 7: with five clearance points per digit the hybrid prismatic closure stops at "
                "1000 IPOPT iterations with J1 4.3e-11 m^2 and gap rows at 4.3 um (closed with three points, "
-               "which let a digit 1.1 mm into the sphere from the open hand)")),
+               "which let a digit 1.1 mm into the tripod's sphere from the open hand)")),
 ])
 def test_hybrid_kinematics_close_with_two_synergies(grasp, nodes):
     """Eq. 6.9 with n_z = 2, started from the pure 2-synergy motion: the gaps close (held as

@@ -396,6 +396,11 @@ def write_catalogue(study: Study, out: Path) -> list[dict]:
     return rows
 
 
+def _value_key(objective: str) -> str:
+    """The catalogue column that measures a task's objective (J0, feasibility, shows J1)."""
+    return "J1" if objective == "J0" else objective
+
+
 def _stats(values) -> str:
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
     if len(v) == 0:
@@ -436,7 +441,7 @@ def summary(study: Study, rows: list[dict]) -> str:
         for obj in sorted({r["objective"] for r in rows}):
             sub = [r for r in rows if r["objective"] == obj]
             good = [r for r in sub if r["success"]]
-            value_key = "J1" if obj == "J0" else obj
+            value_key = _value_key(obj)
             md.append(f"| {obj}: successes | {len(good)} of {len(sub)} | | | | | |")
             md.append(f"| {obj}: {value_key} | {_stats(r[value_key] for r in good)} |")
             md.append(f"| {obj}: solve time (s) | {_stats(r['solve_time'] for r in sub)} |")
@@ -463,7 +468,7 @@ def _plot(study: Study, rows: list[dict], out: Path) -> None:
         for obj in sorted({r["objective"] for r in rows}):
             sub = [r for r in rows if r["objective"] == obj]
             x = [r[x_key] if x_key else r["case"] for r in sub]
-            value_key = "J1" if obj == "J0" else obj
+            value_key = _value_key(obj)
             axes[0].plot(x, [r[value_key] for r in sub], "o", label=f"{obj}: {value_key}")
             axes[1].plot(x, [r["solve_time"] for r in sub], "o", label=obj)
         for ax, ylabel in ((axes[0], "objective value"), (axes[1], "solve time (s)")):

@@ -89,6 +89,8 @@ def test_dask_cluster_and_local_pool_give_the_same_catalogue(study_file, resumed
     meta = json.loads((tmp_path / "study.json").read_text())
     assert meta["seed"] == 0 and "casadi" in meta["versions"] and len(meta["cases"]) == 2
     assert (tmp_path / "catalogue.png").stat().st_size > 0
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| J0: successes | 2 of 2 |" in summary and "| J1: solve time (s) |" in summary
 
 
 def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(tmp_path):

@@ -300,9 +300,12 @@ def synergies(out_dir: str | Path | None = None, nodes: int = 10) -> dict:
         problem = ClosureProblem(grasp, nodes)
         solves = [problem.solve("synergy", n_z, "J1+J2") for n_z in range(15, 0, -1)]
         wall = time.perf_counter() - t0
+        ipopt, iterations = sum(r.solve_time for r in solves), sum(r.iterations for r in solves)
         report[grasp] = {"wall_s": wall, "solve_s": [r.solve_time for r in solves],
+                         "iterations": [r.iterations for r in solves], "ms_per_iteration": 1e3 * ipopt / iterations,
                          "J1": [r.J1 for r in solves], "success": [r.success for r in solves]}
-        print(f"  {grasp}: 15 solves in {wall:.1f} s (IPOPT {sum(r.solve_time for r in solves):.1f} s); "
+        print(f"  {grasp}: 15 solves in {wall:.1f} s (IPOPT {ipopt:.1f} s, {iterations} iterations, "
+              f"{1e3 * ipopt / iterations:.1f} ms each); "
               f"closed (J1 < 1e-10 m^2) for n_z = {[15 - k for k, r in enumerate(solves) if r.J1 < 1e-10]}",
               flush=True)
     if out_dir is not None:

@@ -176,8 +176,11 @@ def _synergies(args: argparse.Namespace) -> int:
     if any(not 1 <= v <= 15 for v in n_z):
         print("dmocc: --n-z values must be between 1 and 15", file=sys.stderr)
         return 2
+    if args.radius is not None and not args.radius > 0:
+        print(f"dmocc: --radius must be a positive length in m, got {args.radius}", file=sys.stderr)
+        return 2
     run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html,
-              reference=not args.no_reference, hybrid=not args.no_hybrid, start=args.start)
+              reference=not args.no_reference, hybrid=not args.no_hybrid, start=args.start, radius=args.radius)
     print((Path(args.out) / "sweep.md").read_text())
     return 0
 
@@ -325,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=["mean", "reference"], default="mean",
                    help="start posture: Santello's mean posture (default; the synergies are directions about it) "
                         "or the hand's open reference posture")
+    p.add_argument("--radius", type=float, metavar="M",
+                   help="nominal object radius in m (default 0.015 for the cylinder, 0.03 for the sphere)")
     p.set_defaults(func=_synergies)
 
     p = sub.add_parser("run-study", help="run or resume a study file: many solves on a process pool or Dask",

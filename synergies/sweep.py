@@ -17,15 +17,32 @@ from typing import Callable
 
 import numpy as np
 
-from synergies.closure import ClosureProblem, ClosureResult
+from synergies.closure import GRASPS, ClosureProblem, ClosureResult
 
-THESIS = {  # thesis tables 6.1 (prismatic2) and 6.2 (tripod): n_z -> (J1+J2, J1, J2, only J1)
-    "prismatic2": {15: (-6.06e-14, 2.10e-12, -2.16e-12, 1.46e-13), 5: (3.32e-12, 6.09e-12, -2.77e-12, 4.85e-13),
-                   4: (8.64e-09, 8.65e-09, -1.57e-11, 2.40e-12), 3: (1.06e-05, 1.06e-05, 2.72e-10, 1.29e-13),
-                   2: (None, None, None, 8.93e-14), 1: (None, None, None, 1.18e-13)},
-    "tripod": {15: (1.42e-11, 2.71e-12, 1.14e-11, 4.13e-13), 5: (1.55e-11, 3.38e-13, 1.52e-11, 4.56e-13),
-               3: (4.54e-08, 4.51e-08, 2.88e-10, 2.78e-22), 2: (5.13e-06, 4.25e-06, 8.86e-07, 2.51e-10),
-               1: (1.59e-05, 1.35e-05, 2.44e-06, 6.99e-13)},
+# Thesis tables 6.1 (prismatic2) and 6.2 (tripod), every row: n_z -> (J1+J2, J1, J2, only J1);
+# None: no solution reported. The thesis' J2 column has negative entries, which eq. 6.5's sum
+# of squares cannot give; J1 (m^2) is the comparable column.
+THESIS = {
+    "prismatic2": {
+        15: (-6.06e-14, 2.1e-12, -2.16e-12, 1.46e-13), 14: (-2.87e-12, 1.04e-12, -3.92e-12, 7.01e-14),
+        13: (1.31e-11, 2.41e-12, -1.55e-11, 7.83e-14), 12: (-1.56e-12, 2.23e-12, -3.79e-12, 2.17e-13),
+        11: (2e-12, 2e-12, -2.11e-15, 1.7e-13), 10: (5.82e-10, 2.92e-12, 5.79e-10, 2.21e-13),
+        9: (-1.67e-13, 2.79e-12, -2.96e-12, 3.01e-13), 8: (9.89e-12, 9.96e-12, -7.04e-14, 1.24e-13),
+        7: (-4.21e-12, 2.91e-12, -7.12e-12, 1.29e-13), 6: (4.63e-12, 5.8e-12, -1.17e-12, 1.02e-13),
+        5: (3.32e-12, 6.09e-12, -2.77e-12, 4.85e-13), 4: (8.64e-09, 8.65e-09, -1.57e-11, 2.4e-12),
+        3: (1.06e-05, 1.06e-05, 2.72e-10, 1.29e-13), 2: (None, None, None, 8.93e-14),
+        1: (None, None, None, 1.18e-13),
+    },
+    "tripod": {
+        15: (1.42e-11, 2.71e-12, 1.14e-11, 4.13e-13), 14: (1.41e-11, 2.52e-12, 1.15e-11, 2.06e-12),
+        13: (3.38e-12, 2.59e-13, 3.12e-12, 1.32e-14), 12: (4.6e-12, 4.41e-13, 4.16e-12, 3.75e-13),
+        11: (4.32e-12, 3.08e-13, 4.01e-12, 4.76e-12), 10: (5.68e-12, 3.93e-13, 5.21e-12, 7.7e-17),
+        9: (6.39e-11, 7.51e-12, 5.6e-11, 3.38e-13), 8: (1.51e-11, 7.69e-13, 1.44e-11, 1.38e-12),
+        7: (7.07e-12, 7.6e-13, 6.31e-12, 9.56e-12), 6: (5.65e-11, 3.01e-12, 5.35e-11, 3.75e-11),
+        5: (1.55e-11, 3.38e-13, 1.52e-11, 4.56e-13), 4: (5.38e-11, 9.57e-12, 4.43e-11, 7.12e-13),
+        3: (4.54e-08, 4.51e-08, 2.88e-10, 2.78e-22), 2: (5.13e-06, 4.25e-06, 8.86e-07, 2.51e-10),
+        1: (1.59e-05, 1.35e-05, 2.44e-06, 6.99e-13),
+    },
 }
 
 
@@ -66,14 +83,16 @@ def penetration(problem: ClosureProblem, result: ClosureResult) -> dict[str, flo
 
 def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15, 0, -1),
               progress: Callable[[str], None] = print, html: bool = True, reference: bool = True,
-              hybrid: bool = True, start: str = "mean") -> dict:
+              hybrid: bool = True, start: str = "mean", radius: float | None = None) -> dict:
     """The whole chapter 6 experiment for one grasp, from the ``start`` posture ("mean":
-    Santello's mean posture, "reference": the open hand); returns the rows written. With ``html``
+    Santello's mean posture, "reference": the open hand), for an object of nominal ``radius``
+    (m; default the grasp's own); returns the rows written. With ``html``
     the closing motions of the 15-synergy and the hybrid solutions are exported as
     self-contained HTML animations (``dmocc.viewer``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    problem = ClosureProblem(grasp, nodes, start=start)
+    spec = GRASPS[grasp] if radius is None else GRASPS[grasp].resized(radius)
+    problem = ClosureProblem(spec, nodes, start=start)
     t0 = time.perf_counter()
     rows, results = [], {}
 
@@ -131,15 +150,23 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
           "dimensionless (eq. 6.5); 'not closed': J1 >= 1e-10 m^2 or a constraint violated by more than 1e-6 (cm). "
           "'closest digit': smallest coal distance of any digit cylinder to the object at the final posture "
           "(negative = penetration). IPOPT is capped at 300 iterations: the optimum J = 0 is degenerate.", "",
-          "| n_z | J1+J2 | J1 | J2 | closest digit (mm) | only J1 | thesis J1+J2 / only J1 |", "|---|---|---|---|---|---|---|"]
+          "| n_z | J1+J2 | J1 | J2 | closest digit (mm) | only J1 | thesis J1 (of J1+J2) / only J1 |", "|---|---|---|---|---|---|---|"]
     for n_z in sorted({r["n_z"] for r in rows if r["kinematics"] == "synergy"}, reverse=True):
         a, b = by.get(("synergy", n_z, "J1+J2")), by.get(("synergy", n_z, "J1"))
         ref = THESIS.get(grasp, {}).get(n_z)
-        ref_text = "-" if ref is None else " / ".join("-" if v is None else f"{v:.2e}" for v in (ref[0], ref[3]))
+        ref_text = "-" if ref is None else " / ".join("-" if v is None else f"{v:.2e}" for v in (ref[1], ref[3]))
         flag = "" if a["closed"] else " (not closed)"
         md.append(f"| {n_z} | {a['J1+J2']:.2e}{flag} | {a['J1']:.2e} | {a['J2']:.2e} | "
                   f"{a['min_digit_distance'] * 1e3:+.2f} | {b['J1']:.2e}{'' if b['closed'] else ' (not closed)'} | "
                   f"{ref_text} |")
+    def closed_counts(objective, source):
+        return sorted(n for n in {r["n_z"] for r in rows if r["kinematics"] == "synergy"}
+                      if source(n, objective))
+
+    ours = closed_counts("J1+J2", lambda n, o: by[("synergy", n, o)]["closed"])
+    only = closed_counts("J1", lambda n, o: by[("synergy", n, o)]["closed"])
+    theirs = sorted(n for n, v in THESIS.get(grasp, {}).items() if v[1] is not None and v[1] < 1e-10)
+    md += ["", f"J1 + J2 closes (J1 < 1e-10 m^2) with n_z in {ours} (thesis: {theirs}); J1 alone with {only}."]
     ind = by.get(("independent", 15, "J1+J2"))
     hyb = by.get(("hybrid", 2, "J2"))
     syn2 = by.get(("synergy", 2, "J1+J2"))

@@ -77,8 +77,30 @@ def test_tripod_closes_with_all_fifteen_synergies_without_penetration(tripod):
     r = tripod.solve("synergy", 15, "J1+J2")
     assert r.closed, (r.status, r.J1, r.max_violation)
     assert r.J1 < 1e-10 and r.J2 < 1e-6
-    assert 0.8 * 0.02 - 1e-12 <= r.radius <= 1.2 * 0.02 + 1e-12
+    r0 = tripod.grasp.radius
+    assert 0.8 * r0 - 1e-12 <= r.radius <= 1.2 * r0 + 1e-12
     assert min(penetration(tripod, r).values()) > -1e-3  # coal: no digit more than 1 mm inside
+    # the contact points lie on the digit cylinders' palmar surfaces, on the sphere
+    radii = np.array([b.cylinder[0] for b in tripod.bodies])
+    np.testing.assert_allclose(np.hypot(r.rho[:, 0], r.rho[:, 1]), radii, rtol=1e-8)
+    assert np.all(r.rho[:, 1] <= 1e-12)
+    np.testing.assert_allclose(np.linalg.norm(r.contact_points - np.asarray(tripod.grasp.centre), axis=1), r.radius,
+                               atol=1e-8)
+
+
+def test_lifted_posture_is_pinocchio_forward_kinematics(tripod):
+    """The program's final posture q_N = Fd(u_1 + ... + u_N, q_0) equals Pinocchio's forward
+    kinematics of the configuration reached by the accumulated increments, and the
+    finger angles are the sums of the synergy increments node by node (eq. 6.3)."""
+    r = tripod.solve("synergy", 4, "J1+J2")
+    values = r.info["values"]
+    model = tripod.model
+    U = tripod.increments(values)
+    np.testing.assert_allclose(r.info["q_final_nlp"], model.director_q(model.integrate(tripod.theta0, U[-1])),
+                               atol=1e-12)
+    fingers = np.cumsum([tripod.Bf @ np.ravel(values[f"z{n}"]) for n in range(1, tripod.N + 1)], axis=0)
+    np.testing.assert_allclose(U[1:, tripod.map.finger_dofs], fingers, atol=1e-8)
+    assert np.all(np.ravel([values[f"z{n}"][4:] for n in range(1, tripod.N + 1)]) == 0)  # only 4 synergies move
 
 
 def test_gap_closure_alone_needs_one_synergy(tripod):
@@ -88,26 +110,20 @@ def test_gap_closure_alone_needs_one_synergy(tripod):
     assert tripod.problem_size("hybrid", 2) == (6 + 2) * 2 + (6 + 21) * 2
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("grasp, nodes", [
-    ("tripod", 6),
-    pytest.param("prismatic2", 10, marks=pytest.mark.xfail(
-        reason="open in issue 7: with five clearance points per digit the hybrid prismatic closure stops at "
-               "1000 IPOPT iterations with J1 4.3e-11 m^2 and gap rows at 4.3 um (closed with three points, "
-               "which let a digit 1.1 mm into the tripod's sphere from the open hand)")),
-])
-def test_hybrid_kinematics_close_with_two_synergies(grasp, nodes):
-    """Eq. 6.9 with n_z = 2, started from the pure 2-synergy motion: the gaps close (held as
-    constraints, J2 minimised) without a digit entering the object. The pure synergy model
-    with 2 synergies does not close the prismatic grasp (J1 ~ 1e-8 m^2); it does close this
-    tripod, unlike the thesis' (the free wrist and two amplitudes suffice here)."""
-    problem = ClosureProblem(grasp, nodes=nodes)
+@pytest.mark.parametrize("grasp", ["prismatic2", "tripod"])
+def test_hybrid_kinematics_close_where_two_synergies_do_not(grasp):
+    """Eq. 6.9 with n_z = 2 and the thesis' 10 nodes, started from the pure 2-synergy motion:
+    the pure synergy model with 2 synergies does not close the grasp (thesis tables 6.1, 6.2),
+    the hybrid one does (gaps held as constraints, J2 minimised), without a digit entering
+    the object."""
+    problem = ClosureProblem(grasp, nodes=10)
     pure = problem.solve("synergy", 2, "J1+J2")
+    assert not pure.closed and pure.J1 > 1e-9, pure.J1
     hybrid = problem.solve("hybrid", 2, "J2", initial_guess=pure, options={"max_iter": 1000})
     assert hybrid.closed, (hybrid.J1, hybrid.info["worst"], hybrid.status)
     assert min(penetration(problem, hybrid).values()) > -1e-3
-    if grasp == "prismatic2":
-        assert not pure.closed
+    # the synergy phase did the reaching: the gaps at node N - 2 are below 1 mm
+    assert hybrid.info["violations"].get("gap at the end of the synergy phase", 0.0) < 1e-6
 
 
 def test_synergies_command_writes_the_tables(tmp_path):

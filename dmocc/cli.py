@@ -76,7 +76,12 @@ def _solve(args: argparse.Namespace) -> int:
     print(f"built in {problem.build_time:.1f} s: {problem.problem_size()}", file=sys.stderr)
     guess = GraspSolution.load(args.guess) if args.guess else None
     print(f"solving {args.objective} with {args.solver} ...", file=sys.stderr, flush=True)
-    solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, verbose=not args.quiet)
+    if args.max_iter is not None and args.max_iter < 1:
+        print(f"dmocc: --max-iter must be at least 1, got {args.max_iter}", file=sys.stderr)
+        return 2
+    options = None if args.max_iter is None else {"max_iter": args.max_iter}
+    solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, options=options,
+                             verbose=not args.quiet)
     solution.info["quality"] = problem.quality_at_closure(solution)
     out = solution.save(args.out)
     print(solution.summary())
@@ -260,6 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand", help="override the scenario's hand (bundled name or URDF path)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"], help="NLP solver (default ipopt)")
     p.add_argument("--quiet", action="store_true", help="do not print the solver's iterations")
+    p.add_argument("--max-iter", type=int, metavar="N",
+                   help="stop the solver after N iterations (default: IPOPT 3000, SQP 500); a solve stopped "
+                        "there counts as failed")
     p.set_defaults(func=_solve)
 
     p = sub.add_parser("study", help="solve J0..J4 for a scenario and write the thesis' tables and figures",

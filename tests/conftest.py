@@ -1,4 +1,5 @@
-"""Shared fixtures: the bundled hands and the Allegro hand, loaded once per session."""
+"""Shared fixtures: the bundled hands and the Allegro hand, loaded once per session, and the
+tip pinch solved for feasibility once per session."""
 
 import numpy as np
 import pytest
@@ -26,3 +27,13 @@ def models():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def tip_pinch_j0():
+    """The hard tip pinch's problem and its J0 (feasibility) solution from the default guess,
+    shared by the OCP, scenario and viewer tests (tests must not modify them)."""
+    from dmocc.scenario import load
+
+    problem = load("tip_pinch_hard").problem()
+    return problem, problem.solve("J0")

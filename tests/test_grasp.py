@@ -11,10 +11,8 @@ from dmocc.solution import GraspSolution
 
 
 @pytest.fixture(scope="module")
-def tip_pinch():
-    problem = load("tip_pinch_hard").problem()
-    solution = problem.solve("J0")
-    return problem, solution
+def tip_pinch(tip_pinch_j0):
+    return tip_pinch_j0
 
 
 def test_node_residual_is_the_thesis_del_equation(rng):
@@ -125,18 +123,22 @@ def test_warm_started_objective_improves_on_the_feasible_guess(tip_pinch):
     assert sol4.objectives["J4"] < sol0.objectives["J4"]
 
 
-def test_an_infeasible_task_fails_loudly_and_writes_its_result(tmp_path, capsys):
-    """A lift of 0.8 m is beyond the arm's reach: exit 1, one-line reason, result written."""
+@pytest.mark.parametrize("max_iter", [10, pytest.param(None, marks=pytest.mark.slow)])
+def test_an_infeasible_task_fails_loudly_and_writes_its_result(tmp_path, capsys, max_iter):
+    """A lift of 0.8 m is beyond the arm's reach: exit 1, one-line reason, result written,
+    whether the solver is stopped early (the default run) or left to give up on its own."""
     text = load("tip_pinch_hard").source
     scenario = tmp_path / "impossible.toml"
     scenario.write_text(open(text).read().replace("lift = 0.02 ", "lift = 0.8 "))
-    code = main(["solve", str(scenario), "--out", str(tmp_path / "out"), "--quiet",
-                 "--objective", "J0"])
+    cap = [] if max_iter is None else ["--max-iter", str(max_iter)]
+    code = main(["solve", str(scenario), "--out", str(tmp_path / "out"), "--quiet", "--objective", "J0", *cap])
     assert code == 1
     err = capsys.readouterr().err
     assert "solve failed" in err and "violated by" in err
     back = GraspSolution.load(tmp_path / "out")
     assert back.success is False and back.max_violation > 1e-3
+    if max_iter is not None:
+        assert back.iterations == max_iter
 
 
 def test_quality_at_closure_agrees_with_the_textbook_grasp_matrix(tip_pinch):

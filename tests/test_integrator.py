@@ -45,12 +45,14 @@ def test_second_order_convergence_to_aba(models, name, dt):
     assert 3.5 < errors[0] / errors[1] < 4.5, errors
 
 
-def test_free_floating_hand_conserves_momenta(models):
+@pytest.mark.parametrize("steps", [2_000, pytest.param(10_000, marks=pytest.mark.slow)])
+def test_free_floating_hand_conserves_momenta(models, steps):
     """Full hand, free wrist, no gravity or torques, random velocity: linear and angular
-    momentum conserved to 1e-10 relative over 10 000 steps (discrete Noether theorem)."""
+    momentum conserved to 1e-10 relative over 10 000 steps (2 000 in the default run; discrete
+    Noether theorem)."""
     model = models("full_hand")
     rng = np.random.default_rng(3)
-    traj = simulate(model, model.random_theta(rng), rng.standard_normal(model.nu), 1e-3, 10_000,
+    traj = simulate(model, model.random_theta(rng), rng.standard_normal(model.nu), 1e-3, steps,
                     gravity=(0.0, 0.0, 0.0))
     for mom in (traj.linear_momentum, traj.angular_momentum):
         assert np.max(np.abs(mom - mom[0])) <= 1e-10 * np.max(np.abs(mom[0]))
@@ -58,10 +60,13 @@ def test_free_floating_hand_conserves_momenta(models):
     assert np.linalg.norm(traj.q[-1] - traj.q[0]) > 0.1
 
 
-def test_energy_error_stays_bounded_under_gravity(models):
+@pytest.mark.parametrize("steps", [3_000, pytest.param(10_000, marks=pytest.mark.slow)])
+def test_energy_error_stays_bounded_under_gravity(models, steps):
+    """Two-finger hand swinging under gravity: the energy error oscillates without drift (the
+    mean over the last tenth is within the oscillation's amplitude of the first tenth's)."""
     model = models("two_finger")
     rng = np.random.default_rng(5)
-    traj = simulate(model, model.random_theta(rng), np.zeros(model.nu), 1e-3, 10_000)
+    traj = simulate(model, model.random_theta(rng), np.zeros(model.nu), 1e-3, steps)
     err = traj.energy - traj.energy[0]
     tenth = len(err) // 10
     amplitude = err.max() - err.min()

@@ -15,7 +15,10 @@ import pytest
 
 from dmocc.runner import STUDY_DIR, load_study, run_study
 
-STUDY = """
+# The runner's mechanics (kill and resume, Dask against the pool) on cheap thumb-workspace
+# tasks in the default run; the same on OCP solves (the tip pinch, 2 friction coefficients x
+# J0 and a warm-started J1) in the slow set.
+GRASP_STUDY = """
 name = "friction_sweep"
 kind = "grasp"
 seed = 0
@@ -24,13 +27,19 @@ objectives = ["J0", "J1"]
 [grid]
 friction = [0.7, 0.9]
 """
-
-
-@pytest.fixture(scope="module")
-def study_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("study") / "friction_sweep.toml"
-    path.write_text(STUDY)
-    return path
+THUMB_STUDY = """
+name = "thumb_grid"
+kind = "thumb_workspace"
+seed = 0
+model = "base"
+divisions = 6
+[grid]
+"thumb_axes.ip_angle_to_pp" = [78.0, 83.0, 88.0]
+"thumb_axes.cmc_common_normal_at_hl182" = [0.006, 0.0103]
+"""
+KINDS = {"grasp": (GRASP_STUDY, [f"{i:04d}-tip_pinch_hard-{o}" for i in range(2) for o in ("J0", "J1")]),
+         "thumb": (THUMB_STUDY, [f"{i:04d}-base" for i in range(6)])}
+KIND_PARAMS = ["thumb", pytest.param("grasp", marks=pytest.mark.slow)]
 
 
 def _catalogue(path):
@@ -38,59 +47,72 @@ def _catalogue(path):
         return {row["task"]: row for row in csv.DictReader(f)}
 
 
-@pytest.fixture(scope="module")
-def resumed(study_file, tmp_path_factory):
-    """Run the study with one local worker in a subprocess, kill it once its first case is
-    written, and run the same command again."""
+@pytest.fixture(scope="module", params=KIND_PARAMS)
+def resumed(request, tmp_path_factory):
+    """Write the study file, run it with one local worker in a subprocess, kill it once its
+    first two tasks are written, and run the same command again."""
+    text, tasks = KINDS[request.param]
+    study_file = tmp_path_factory.mktemp("study") / "study.toml"
+    study_file.write_text(text)
     out = tmp_path_factory.mktemp("resumed")
     cmd = [sys.executable, "-m", "dmocc.cli", "run-study", str(study_file), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
-    while time.time() < deadline and not (out / "tasks" / "0000-tip_pinch_hard-J1" / "task.json").exists():
-        time.sleep(0.2)
+    while time.time() < deadline and not (out / "tasks" / tasks[1] / "task.json").exists():
+        time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     before = sorted(p.name for p in (out / "tasks").iterdir() if (p / "task.json").exists())
     assert subprocess.run(cmd, capture_output=True).returncode == 0
-    return out, before
+    return request.param, study_file, out, before
 
 
 def test_killed_study_resumes_without_redoing_finished_tasks(resumed):
-    out, before = resumed
-    assert {"0000-tip_pinch_hard-J0", "0000-tip_pinch_hard-J1"} <= set(before)
-    assert len(before) < 4
+    kind, _, out, before = resumed
+    tasks = KINDS[kind][1]
+    assert set(tasks[:2]) <= set(before)
+    assert len(before) < len(tasks)
     solves = Counter(line.split()[0] for line in (out / "solves.log").read_text().splitlines())
-    assert set(solves) == {f"{i:04d}-tip_pinch_hard-{o}" for i in range(2) for o in ("J0", "J1")}
+    assert set(solves) == set(tasks)
     assert max(solves.values()) == 1, solves  # nothing was solved twice
     assert not list((out / "tasks").glob(".tmp-*"))
     log = (out / "progress.log").read_text()
-    assert f"4 tasks, {len(before)} already done" in log and "ETA" in log
+    assert f"{len(tasks)} tasks, {len(before)} already done" in log and "ETA" in log
 
 
-def test_dask_cluster_and_local_pool_give_the_same_catalogue(study_file, resumed, tmp_path):
+def test_dask_cluster_and_local_pool_give_the_same_catalogue(resumed, tmp_path):
     from distributed import LocalCluster
 
-    out_pool, _ = resumed
+    kind, study_file, out_pool, _ = resumed
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         run_study(study_file, tmp_path, scheduler=cluster.scheduler_address, echo=lambda s: None)
     pool, dask = _catalogue(out_pool), _catalogue(tmp_path)
-    assert pool.keys() == dask.keys() and len(pool) == 4
+    tasks = KINDS[kind][1]
+    assert sorted(pool) == sorted(dask) == sorted(tasks)
+    keys = ("J1", "J2", "J3", "J4", "T_k", "T_m") if kind == "grasp" else ("volume_max_cm3", "volume_grasp_cm3")
     for task, row in pool.items():
         assert row["success"] == dask[task]["success"] == "True"
-        for key in ("J1", "J2", "J3", "J4", "T_k", "T_m"):
+        for key in keys:
             assert float(row[key]) == pytest.approx(float(dask[task][key]), rel=1e-6, abs=1e-10), (task, key)
-        assert row["warm_start"] == ("True" if task.endswith("J1") else "False")
-    # J1 (contact points at the centroid) does not depend on friction much, but each case has its own mu
-    assert sorted(float(r["param.friction"]) for r in pool.values()) == [0.7, 0.7, 0.9, 0.9]
     import pyarrow.parquet as pq
 
     table = pq.read_table(tmp_path / "catalogue.parquet")
-    assert table.num_rows == 4 and "param.friction" in table.column_names
     meta = json.loads((tmp_path / "study.json").read_text())
-    assert meta["seed"] == 0 and "casadi" in meta["versions"] and len(meta["cases"]) == 2
+    assert meta["seed"] == 0 and "casadi" in meta["versions"]
     assert (tmp_path / "catalogue.png").stat().st_size > 0
     summary = (tmp_path / "summary.md").read_text()
-    assert "| J0: successes | 2 of 2 |" in summary and "| J1: solve time (s) |" in summary
+    if kind == "grasp":
+        for task, row in pool.items():
+            assert row["warm_start"] == ("True" if task.endswith("J1") else "False")
+        # each case has its own mu
+        assert sorted(float(r["param.friction"]) for r in pool.values()) == [0.7, 0.7, 0.9, 0.9]
+        assert table.num_rows == 4 and "param.friction" in table.column_names and len(meta["cases"]) == 2
+        assert "| J0: successes | 2 of 2 |" in summary and "| J1: solve time (s) |" in summary
+    else:
+        assert table.num_rows == 6 and "param.thumb_axes.ip_angle_to_pp" in table.column_names
+        assert len(meta["cases"]) == 6
+        assert len({round(float(r["volume_max_cm3"]), 6) for r in pool.values()}) == 6  # the anatomy matters
+        assert "alpha-shape volume, maximum" in summary
 
 
 def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(tmp_path):

@@ -15,10 +15,15 @@ def test_bundled_scenarios_are_the_thesis_four():
     assert sorted(available()) == sorted(SCENARIOS)
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_scenario_is_feasible_from_its_default_guess(name):
-    problem = load(name).problem()
-    sol = problem.solve("J0")
+@pytest.mark.parametrize("name", ["tip_pinch_hard"] + [pytest.param(n, marks=pytest.mark.slow) for n in SCENARIOS[1:]])
+def test_scenario_is_feasible_from_its_default_guess(name, request):
+    """J0 from the scenario's default guess; the tip pinch in the default run, the other three
+    in the slow set (where their full studies run too)."""
+    if name == "tip_pinch_hard":  # solved once per session
+        problem, sol = request.getfixturevalue("tip_pinch_j0")
+    else:
+        problem = load(name).problem()
+        sol = problem.solve("J0")
     assert sol.success, sol.summary()
     assert sol.max_violation <= 1e-8, sol.worst_violation()
     assert np.all(sol.derived["normal_force"] < 0)

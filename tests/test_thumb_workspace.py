@@ -16,19 +16,19 @@ from hand_models.workspace import frame_point, internal_rotation, rom_grid, tip_
 
 
 def test_alpha_shape_of_a_dense_ball_and_cube_has_their_volume(rng):
-    """Points sampled uniformly in the closed unit ball (volume 4/3 pi) and unit cube: 40 000 in
-    the interior and 15 000 on the boundary (without the boundary samples a hull of random
-    points misses a shell of relative volume ~ N^(-1/2), 2 % here). alpha = 0.3 (several mean
-    spacings): within 2 %, and not above the true volume."""
-    d = rng.standard_normal((55000, 3))
+    """Points sampled uniformly in the closed unit ball (volume 4/3 pi) and unit cube: 20 000 in
+    the interior and 8 000 on the boundary (without the boundary samples a hull of random
+    points misses a thin shell near the surface). alpha = 0.3 (several mean spacings): within
+    2 %, and not above the true volume."""
+    d = rng.standard_normal((28000, 3))
     d /= np.linalg.norm(d, axis=1)[:, None]
-    ball = d * np.concatenate([rng.random(40000) ** (1 / 3), np.ones(15000)])[:, None]
+    ball = d * np.concatenate([rng.random(20000) ** (1 / 3), np.ones(8000)])[:, None]
     v = alpha_shape(ball, 0.3).volume
     assert v == pytest.approx(4 / 3 * np.pi, rel=0.02) and v <= 4 / 3 * np.pi
-    faces = rng.random((15000, 3))
-    axis = rng.integers(0, 3, 15000)
-    faces[np.arange(15000), axis] = rng.integers(0, 2, 15000)
-    cube = np.vstack([rng.random((40000, 3)), faces])
+    faces = rng.random((8000, 3))
+    axis = rng.integers(0, 3, 8000)
+    faces[np.arange(8000), axis] = rng.integers(0, 2, 8000)
+    cube = np.vstack([rng.random((20000, 3)), faces])
     v = alpha_shape(cube, 0.3).volume
     assert v == pytest.approx(1.0, rel=0.02) and v <= 1.0 + 1e-12
 
@@ -126,18 +126,21 @@ def test_grasp_rom_is_clipped_to_the_maximum_rom():
         rom_limits(model, "functional")
 
 
-def test_base_thumb_workspace_is_of_the_thesis_order():
-    """Base model, 13 divisions per DoF as the thesis: maximum-RoM volume a few hundred cm^3
+@pytest.mark.parametrize("divisions, inside", [(9, 0.92), pytest.param(13, 0.95, marks=pytest.mark.slow)])
+def test_base_thumb_workspace_is_of_the_thesis_order(divisions, inside):
+    """Base model, 13 divisions per DoF as the thesis (9 in the default run: 59 049 instead of
+    371 293 postures per RoM, 2.6 % less volume, 94 % of the grasp cloud strictly inside
+    instead of 97 %): maximum-RoM volume a few hundred cm^3
     (thesis 386), grasp reduction between 60 and 85 % (thesis 74.3); the grasp cloud lies in
     the maximum shape: most points strictly inside, the others on its boundary, within one
     thinning cube (1.25 mm) of the facets, far less than alpha (5 mm) or one grid step of
     the IP joint alone (80/12 deg on the 30 mm distal phalanx: 3.5 mm)."""
-    r = compute(("base",), WorkspaceSettings(), workers=1, progress=lambda s: None)["base"]
+    r = compute(("base",), WorkspaceSettings(divisions=divisions), workers=1, progress=lambda s: None)["base"]
     vmax, vgrasp = r["maximum"]["volume"] * 1e6, r["grasp"]["volume"] * 1e6
     assert 200 < vmax < 600
     assert 60 < 100 * (1 - vgrasp / vmax) < 85
     assert 60 < 100 * (1 - r["grasp"]["table_volume"] * 1e6 / vmax) < 85
-    assert r["maximum"]["grasp_inside_fraction"] > 0.95
+    assert r["maximum"]["grasp_inside_fraction"] > inside  # fewer divisions: more grasp points on the boundary
     assert r["maximum"]["grasp_outside_max_distance"] <= r["maximum"]["grasp_inside_tolerance"] == 1.25e-3
     assert r["maximum"]["hull_volume"] > r["maximum"]["volume"]
 

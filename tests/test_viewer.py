@@ -20,12 +20,17 @@ browser_needed = pytest.mark.skipif(not os.path.exists(CHROMIUM) and not os.envi
 
 
 @pytest.fixture(scope="module")
-def solution_dir(tmp_path_factory):
-    from dmocc.scenario import load
-
-    sol = load("tip_pinch_hard").problem().solve("J0")
+def solution_dir(tip_pinch_j0, tmp_path_factory):
+    _, sol = tip_pinch_j0
+    before = sol.info.get("quality")
     sol.info["quality"] = {"Q1": 0.004, "Q2": 0.05}
-    return sol.save(tmp_path_factory.mktemp("solution") / "J0")
+    try:
+        return sol.save(tmp_path_factory.mktemp("solution") / "J0")
+    finally:  # the shared solution stays as it was
+        if before is None:
+            sol.info.pop("quality")
+        else:
+            sol.info["quality"] = before
 
 
 @pytest.fixture(scope="module")

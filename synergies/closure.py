@@ -28,11 +28,11 @@ variables at every node (linear "posture chain" rows; the joint limits are their
 bounds), and so is the wrist pose relative to the start (translation of its centre of
 mass and rotation vector, i.e. the composition of the ``w_k``) at the two nodes where
 the hand meets the object, N - 2 and N; nothing constrains the wrist at the other
-nodes, which are interpolated for display. The same problem as the nested chain, with
-a sparse Hessian: 5-10x fewer seconds per IPOPT iteration. Further unknowns: the
-contact points ``rho_i`` on the digit cylinders (eq. 3.31, palmar half, within the
-length) and the object radius (within +-20 % of its nominal value); on a cylinder the
-contact points stay within 90 % of its length.
+nodes, which are interpolated for display. The same problem as the nested chain, with a
+sparse Hessian: 22x fewer seconds per IPOPT iteration (docs/chapter6_report.md).
+Further unknowns: the contact points ``rho_i`` on the digit cylinders (eq. 3.31, palmar
+half, within the length) and the object radius (within +-20 % of its nominal value); on a
+cylinder the contact points stay within 90 % of its length.
 
 At the last node, five points on the axis of every digit cylinder keep the digit
 and object radii apart (less 0.5 mm), so that no digit passes through the object;
@@ -135,7 +135,8 @@ class ClosureResult:
     def closed(self) -> bool:
         """The grasp closed: J1 below 1e-10 m^2 (which is what the gap-closure rows of the
         hybrid problem say too) with every other constraint satisfied to 1e-6 (clearance
-        rows in cm: 10 nm; joint limits in rad)."""
+        rows in cm: 10 nm; posture chain in rad; the joint limits are bounds, which IPOPT
+        keeps)."""
         others = [v for g, v in self.info.get("violations", {}).items() if g != "gap closure"]
         return self.J1 < self.CLOSED_J1 and max(others, default=self.max_violation) < 1e-6
 

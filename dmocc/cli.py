@@ -64,6 +64,9 @@ def _solve(args: argparse.Namespace) -> int:
     from dmocc.scenario import load
     from dmocc.solution import GraspSolution
 
+    if args.max_iter is not None and args.max_iter < 1:
+        print(f"dmocc: --max-iter must be at least 1, got {args.max_iter}", file=sys.stderr)
+        return 2
     try:
         scenario = load(args.scenario)
         if args.hand:
@@ -76,9 +79,6 @@ def _solve(args: argparse.Namespace) -> int:
     print(f"built in {problem.build_time:.1f} s: {problem.problem_size()}", file=sys.stderr)
     guess = GraspSolution.load(args.guess) if args.guess else None
     print(f"solving {args.objective} with {args.solver} ...", file=sys.stderr, flush=True)
-    if args.max_iter is not None and args.max_iter < 1:
-        print(f"dmocc: --max-iter must be at least 1, got {args.max_iter}", file=sys.stderr)
-        return 2
     options = None if args.max_iter is None else {"max_iter": args.max_iter}
     solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, options=options,
                              verbose=not args.quiet)

@@ -8,6 +8,7 @@ import pytest
 
 from hand_models import load_hand
 from synergies import ClosureProblem, SynergyMap, santello_matrix
+from synergies.closure import GRASPS
 from synergies.santello import DATA, ROW_JOINTS
 from synergies.sweep import penetration
 
@@ -50,6 +51,9 @@ def test_synergy_map_is_linear_and_zero_leaves_the_posture(rng):
         SynergyMap(load_hand("two_finger"), 2)
     with pytest.raises(ValueError, match="start must be one of"):
         ClosureProblem("tripod", nodes=4, start="flat")
+    with pytest.raises(ValueError, match="radius must be positive"):
+        GRASPS["tripod"].resized(0.0)
+    assert GRASPS["tripod"].resized(0.02).description == "tripod grasp of a 40 mm sphere"
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,9 @@ posture, the open flat hand):
 
 ``w_n`` the six increments of the free wrist, ``z_n`` synergy amplitudes (the first
 ``n_z`` columns of S; the others are fixed at zero), ``v_n`` finger joint increments.
-All are variables of one program whose bounds select the kinematics, so a sweep over
-``n_z`` builds it once.
+``z_n`` and ``v_n`` are variables of one program whose bounds select the kinematics, so
+a sweep over ``n_z`` builds it once; the wrist enters through its accumulated pose
+(below), not through the ``w_n`` one by one.
 
 Transcription (lifted): ``Fd(du, q(theta)) = q(theta (+) du)`` holds exactly, so the
 posture at node n is one update from the start by the accumulated increment,

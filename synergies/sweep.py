@@ -159,12 +159,8 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
         md.append(f"| {n_z} | {a['J1+J2']:.2e}{flag} | {a['J1']:.2e} | {a['J2']:.2e} | "
                   f"{a['min_digit_distance'] * 1e3:+.2f} | {b['J1']:.2e}{'' if b['closed'] else ' (not closed)'} | "
                   f"{ref_text} |")
-    def closed_counts(objective, source):
-        return sorted(n for n in {r["n_z"] for r in rows if r["kinematics"] == "synergy"}
-                      if source(n, objective))
-
-    ours = closed_counts("J1+J2", lambda n, o: by[("synergy", n, o)]["closed"])
-    only = closed_counts("J1", lambda n, o: by[("synergy", n, o)]["closed"])
+    ours, only = ([r["n_z"] for r in sorted(rows, key=lambda r: r["n_z"])
+                   if r["kinematics"] == "synergy" and r["objective"] == o and r["closed"]] for o in ("J1+J2", "J1"))
     theirs = sorted(n for n, v in THESIS.get(grasp, {}).items() if v[1] is not None and v[1] < 1e-10)
     md += ["", f"J1 + J2 closes (J1 < 1e-10 m^2) with n_z in {ours} (thesis: {theirs}); J1 alone with {only}."]
     ind = by.get(("independent", 15, "J1+J2"))
@@ -186,7 +182,11 @@ def _write(grasp, problem, rows, results, sizes, out: Path) -> None:
            f"| synergy based | (6 + n_z) N | {sizes['synergy']} |",
            f"| hybrid | (6 + n_z)(N - 2) + (6 + 21) 2 | {sizes['hybrid']} |", "",
            "The thesis' hand has 20 finger DoF (S drives all of them); this full hand has 21 (the thumb MCP "
-           "abduction of its nino MCP is not driven by S and stays fixed in the synergy model)."]
+           "abduction of its nino MCP is not driven by S and stays fixed in the synergy model). The sizes are "
+           "the thesis' count of eq. 6.9's unknowns; the program solved here has "
+           f"{problem.program.num_vars} variables for every kinematics (the bounds select which move): the "
+           "increments z_n and v_n, the finger angles of every node and the wrist pose at nodes N - 2 and N "
+           "(lifted, see synergies/closure.py), the contact points and the radius."]
     (out / "sweep.md").write_text("\n".join(md) + "\n")
     _pictures(problem, results, out)
 

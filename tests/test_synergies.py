@@ -137,4 +137,5 @@ def test_synergies_command_writes_the_tables(tmp_path):
                  "--no-reference", "--no-hybrid"]) == 0
     md = (tmp_path / "sweep.md").read_text()
     assert "| 15 |" in md and "table 6.3" in md
+    assert "J1 + J2 closes (J1 < 1e-10 m^2) with n_z in [15] (thesis: [4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15])" in md
     assert (tmp_path / "postures.png").stat().st_size > 0

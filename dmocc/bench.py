@@ -168,9 +168,13 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
 
 def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Path | None = None) -> dict:
     """Solve time per scenario and objective (IPOPT; J1-J4 warm-started from J0), median over
-    ``repeats``, and the IPOPT/SQP time ratio on each scenario's J0 problem."""
+    ``repeats``, and the IPOPT/SQP time ratio on each scenario's J0 problem. With
+    ``dmocc --compile bench grasp`` the derivative kernels are compiled (and cached) first."""
+    from dmocc.compiled import compiler
     from dmocc.grasp import OBJECTIVES
     from dmocc.scenario import available, load
+
+    print(f"  derivative kernels: {'compiled with ' + compiler() if compiler() else 'CasADi virtual machine'}")
 
     scenarios = scenarios or available()
     report: dict = {"scenarios": {}}
@@ -190,9 +194,12 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
                 base = sol
             entry["ipopt"][objective] = {"median_s": float(np.median(times)), "iterations": sol.iterations,
                                          "success": sol.success}
+            per_it = 1e3 * np.median(times) / max(sol.iterations, 1)
             print(f"  {name:16s} {objective} ipopt {np.median(times):7.2f} s  {sol.iterations:5d} it  "
-                  f"{'ok' if sol.success else 'FAILED'}", flush=True)
+                  f"{per_it:5.1f} ms/it  {'ok' if sol.success else 'FAILED'}", flush=True)
         entry["solver_build_s"] = sum(problem.solver_build_time.values())
+        print(f"  {name:16s} problem built in {build:.1f} s, solver (derivatives) in {entry['solver_build_s']:.1f} s",
+              flush=True)
         if sqp:
             # SQP iterations cost far more than IPOPT's here (each QP is solved by ProxQP from
             # scratch); 30 iterations bound the benchmark's time, and the status says if it converged

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -230,6 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dmocc",
         description="Optimal-control simulation of human hand grasping (DMOCC in director coordinates).",
     )
+    parser.add_argument("--compile", action="store_true",
+                        help="compile the OCP's derivative kernels with the C compiler (minutes, once per machine "
+                             "and scenario structure; cached in ~/.cache/dmocc or $DMOCC_CACHE); the same as "
+                             "DMOCC_COMPILE=1")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("check-hand", help="load a hand and verify its director model against Pinocchio",
@@ -280,7 +285,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="print the solver's iterations")
     p.set_defaults(func=_study)
 
-    import os
 
     p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",
                        description="For each thumb model (base, variant_1..4, universal; urdf/thumb_*.urdf) and each "
@@ -374,6 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.compile:
+        os.environ["DMOCC_COMPILE"] = "1"  # read where the kernels are built, also by the runner's workers
     return args.func(args)
 
 

@@ -25,7 +25,12 @@ o_obj      (n_c, 3)         soft contacts only: the object-fixed tangent of eq. 
 Lifting the joint angles (instead of eliminating the configurations by the
 recursion ``q_n+1 = Fd(u_n+1, q_n)``) keeps the KKT system sparse; the DEL
 residuals are the thesis' equations unchanged, divided by the time step so that
-they are forces (N, N m) and a tolerance of 1e-8 means something physical.
+they are forces (N, N m) and a tolerance of 1e-8 means something physical. The
+hand's DEL rows, the contact rows and the reaching clearances are node functions
+of the joint angles, kept as calls (``MathematicalProgram.add_constraint(f,
+args=...)``): their Hessians are formed once per function, not once per node
+(tip pinch: 6 s instead of about 30 s to build the solver), and can be compiled
+(``dmocc --compile``).
 
 The objectives J0-J4 (eq. 4.46-4.50) are all in the program, weighted by
 parameters, so one built solver serves every objective of a study.
@@ -322,8 +327,45 @@ class GraspProblem:
             gaps.append(obj.clearance(q_ini, x) if isinstance(obj, Box) else obj.gap(q_ini, x, self.faces[c]))
             points.append(x)
         f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
+        # the digits' collision cylinders stay out of the object while the hand reaches: points
+        # on each phalanx axis (ends and middle) keep the phalanx radius from the solid
+        clear = []
+        for b in model.bodies:
+            if b.cylinder is None or b.link.startswith(("forearm", "wrist", "palm")):
+                continue
+            radius, half = b.cylinder
+            qb = q[12 * b.index:12 * b.index + 12]
+            clear += [obj.clearance(q_ini, qb[0:3] + s * half * qb[9:12]) - radius for s in (-1.0, 0.0, 1.0)]
+        f["clearance"] = ca.Function("clearance", [q], [ca.vertcat(*clear)])
         f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])
         return f
+
+    def _node_calls(self, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
+        """The node functions of the joint angles that the program keeps as calls: the
+        hand's DEL residuals (with ``q = Phi(theta)``, ``P = dPhi/dtheta`` inside), contact
+        and gap rows. Their derivatives are formed once for all nodes."""
+        nu = self.model.nu
+        th_p, th, th_n = (ca.SX.sym(s, nu) for s in ("theta_prev", "theta", "theta_next"))
+        (q_p, _), (q, P), (q_n, _) = (F["phi"](t) for t in (th_p, th, th_n))
+        tau_p, tau = ca.SX.sym("tau_prev", nu), ca.SX.sym("tau", nu)
+        h_p, h, w = ca.SX.sym("dt_prev"), ca.SX.sym("dt"), ca.SX.sym("impulse_weight")
+        lam = ca.SX.sym("lam", self.n_lam)
+        rho, rho_o = ca.SX.sym("rho", self.nc, 3), ca.SX.sym("rho_obj", self.nc, 3)
+        o_obj = ca.SX.sym("o_obj", self.nc, 3) if self.rows == 4 else ca.SX(self.nc, 0)
+        qo = ca.SX.sym("qo", 12)
+        contact = (lam, rho, rho_o, o_obj, qo)
+        return {
+            "del_free": ca.Function("hand_del_free", [th_p, th, th_n, tau_p, tau, h_p, h],
+                                    [F["del_free"](q_p, q, q_n, P, tau_p, tau, h_p, h)]),
+            "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau_p, tau, h_p, h, *contact, w],
+                                       [F["del_contact"](q_p, q, q_n, P, tau_p, tau, h_p, h, *contact, w)]),
+            "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h)]),
+            "final": ca.Function("hand_final", [th_p, th, tau_p, h, *contact],
+                                 [F["final"](q_p, q, P, tau_p, h, *contact)]),
+            "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj], [F["contact"](q, qo, rho, rho_o, o_obj)]),
+            "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
+            "clearance": ca.Function("hand_clearance", [th], [F["clearance"](q)]),
+        }
 
     def _build(self) -> None:
         sc, model = self.scenario, self.model
@@ -361,8 +403,10 @@ class GraspProblem:
         def th(n):
             return theta[n, :].T
 
-        # q_n = Phi(theta_n) and the null-space matrix P_n = dPhi/dtheta, once per node
-        qs, Ps = zip(*[F["phi"](th(n)) for n in range(N + 1)])
+        # q_n = Phi(theta_n) for the expressions below; the hand's DEL rows and the contact and
+        # gap rows are kept as calls of node functions of the joint angles (``_node_calls``)
+        qs = [F["phi"](th(n))[0] for n in range(N + 1)]
+        E = self._node_calls(F)
 
         def tq(n):
             return tau[n, :].T
@@ -376,17 +420,19 @@ class GraspProblem:
             return lam[n - k, :].T
 
         # --- hand: initial momentum, DEL at every node, final momentum (rest to rest)
-        prog.add_constraint(F["initial"](qs[0], qs[1], Ps[0], tq(0), dt(0)), group="initial momentum hand", label="node 0")
+        prog.add_constraint(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand",
+                            label="node 0")
         for n in range(1, N):
             if n < k:
-                r = F["del_free"](qs[n - 1], qs[n], qs[n + 1], Ps[n], tq(n - 1), tq(n), dt(n - 1), dt(n))
+                prog.add_constraint(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
+                                                         dt(n)), group="DEL hand", label=f"node {n}")
             else:
                 # trapezoidal rule for the contact impulse: half a step at the closure node
                 weight = dtm / 2 if n == k else dtm
-                r = F["del_contact"](qs[n - 1], qs[n], qs[n + 1], Ps[n], tq(n - 1), tq(n), dt(n - 1), dt(n), lm(n),
-                                     rho, rho_o, o_obj, qo(n), weight)
-            prog.add_constraint(r, group="DEL hand", label=f"node {n}")
-        prog.add_constraint(F["final"](qs[N - 1], qs[N], Ps[N], tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
+                prog.add_constraint(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
+                                                            dt(n), lm(n), rho, rho_o, o_obj, qo(n), weight),
+                                    group="DEL hand", label=f"node {n}")
+        prog.add_constraint(E["final"], args=(th(N - 1), th(N), tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
                             group="final momentum hand", label=f"node {N}")
 
         # --- object: fixed until closure (eq. 4.43) and at rest there; from the closure node on
@@ -407,7 +453,8 @@ class GraspProblem:
         normal_forces = []
         for n in range(k, N + 1):
             if n > k:
-                prog.add_constraint(F["contact"](qs[n], qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
+                prog.add_constraint(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact",
+                                    label=f"node {n}")
             fn, cone, tors = F["forces"](qo(n), lm(n), rho_o)
             normal_forces.append(fn)
             prog.add_constraint(fn, -np.inf, 0.0, group="normal force", label=f"node {n}")
@@ -423,9 +470,12 @@ class GraspProblem:
                 prog.add_constraint(o_world - ca.cross(qb[9:12], n_obj), group="soft contact frame",
                                     label=f"contact {c}")
 
-        # --- reaching: no penetration of the contact points (gap >= 0), finger coupling
+        # --- reaching: no penetration of the contact points (gap >= 0) nor of the phalanges
+        # (digit clearance >= 0), finger coupling
         for n in range(1, k):
-            prog.add_constraint(F["gap"](qs[n], rho), 0.0, np.inf, group="gap", label=f"node {n}")
+            prog.add_constraint(E["gap"], 0.0, np.inf, args=(th(n), rho), group="gap", label=f"node {n}")
+            prog.add_constraint(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance",
+                                label=f"node {n}")
         for n in range(0, k):
             for pip, dip in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - 2.0 / 3.0 * theta[n, pip], group="finger coupling",

@@ -10,8 +10,12 @@
     result.success, result.value(x), result.cost, result.violations()
 
 Variables and parameters are CasADi ``SX`` matrices of the requested shape
-(time-first, e.g. ``(N, nu)``), so expressions compose as usual. The whole
-problem is one SX graph: exact sparse first and second derivatives.
+(time-first, e.g. ``(N, nu)``), so expressions compose as usual: exact sparse
+first and second derivatives of one SX graph. A constraint repeated at many
+nodes can instead be given as a ``casadi.Function`` and its arguments,
+``prog.add_constraint(f, args=(x[n - 1], x[n], x[n + 1], h))``: the program keeps
+the calls and forms the function's derivatives once (:mod:`dmocc.derivatives`),
+which is what makes the grasping OCP's Hessian cheap to build.
 Constraints belong to named groups and carry a label (e.g. the time node), so
 a result reports the largest violation per group and where it occurs.
 Parameters can be changed between solves (``set_parameter``) without
@@ -50,6 +54,7 @@ class _Constraint:
     label: str
     offset: int
     size: int
+    call: tuple | None = None  # (function, its arguments) for a kept call
 
 
 @dataclass(frozen=True)
@@ -144,8 +149,25 @@ class MathematicalProgram:
         """Parameters: fixed in a solve, changeable between solves without rebuilding."""
         return self._new(self._params, name, shape, 0, 0, value, "_np")
 
-    def add_constraint(self, expr, lb=0.0, ub=0.0, group: str = "constraints", label: str = "") -> None:
-        """``lb <= expr <= ub`` elementwise, in constraint group ``group``."""
+    def add_constraint(self, expr, lb=0.0, ub=0.0, group: str = "constraints", label: str = "",
+                       args: tuple | list | None = None) -> None:
+        """``lb <= expr <= ub`` elementwise, in constraint group ``group``.
+
+        ``expr`` may also be a ``casadi.Function`` with one output, called on ``args``
+        (expressions affine in the variables, e.g. slices of them): the constraint is
+        then ``lb <= expr(*args) <= ub`` and the program keeps the call, so the
+        function's first and second derivatives are formed once for all its calls
+        (see :mod:`dmocc.derivatives`) instead of once per call in one large graph.
+        """
+        call = None
+        if isinstance(expr, ca.Function):
+            if args is None or expr.n_out() != 1 or len(args) != expr.n_in():
+                raise ValueError(f"constraint function {expr.name()!r} needs one output and {expr.n_in()} arguments")
+            args = [self._sx(a) if not isinstance(a, (ca.SX, ca.MX)) else a for a in args]
+            call = (expr, args)
+            expr = expr(*args)
+        elif args is not None:
+            raise ValueError("args are for a constraint given as a casadi.Function")
         expr = ca.vec(self._sx(expr) if not isinstance(expr, (ca.SX, ca.MX)) else expr)
         size = expr.shape[0]
         if size == 0:
@@ -153,7 +175,7 @@ class MathematicalProgram:
         self._g.append(expr)
         self._lbg.append(np.broadcast_to(np.asarray(lb, float).reshape(-1) if np.ndim(lb) else lb, (size,)).astype(float))
         self._ubg.append(np.broadcast_to(np.asarray(ub, float).reshape(-1) if np.ndim(ub) else ub, (size,)).astype(float))
-        self._constraints.append(_Constraint(group, label, self._ng, size))
+        self._constraints.append(_Constraint(group, label, self._ng, size, call))
         self._ng += size
         self._solvers.clear()
 
@@ -226,6 +248,18 @@ class MathematicalProgram:
                                           ca.Function("g", [x, p], [g]))
         return self._solvers["functions"]
 
+    def _derivative_options(self) -> dict:
+        """``hess_lag`` and ``jac_g`` assembled from the kept calls (none: CasADi's own)."""
+        if not any(c.call for c in self._constraints):
+            return {}
+        if "derivatives" not in self._solvers:
+            from dmocc.derivatives import structured_derivatives
+
+            x, p, f, g, _, g_fn = self._functions()
+            self._solvers["derivatives"] = structured_derivatives(self.name, x, p, f, self._g, self._constraints,
+                                                                  g_fn)
+        return self._solvers["derivatives"]
+
     def _solver(self, solver: str, options: dict, verbose: bool):
         key = (solver, repr(sorted(options.items())), verbose)
         if key not in self._solvers:
@@ -238,6 +272,7 @@ class MathematicalProgram:
                         "ipopt.acceptable_iter": 10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
                 opts.update({k if k.startswith(("ipopt.", "print_time", "expand")) else f"ipopt.{k}": v
                              for k, v in options.items()})
+                opts.update(self._derivative_options())
                 self._solvers[key] = ca.nlpsol(_fn_name(self.name), "ipopt", nlp, opts)
             elif solver == "sqp":
                 opts = {"qpsol": "proxqp", "print_time": False, "print_header": verbose,
@@ -246,6 +281,7 @@ class MathematicalProgram:
                         "qpsol_options": {"error_on_fail": False, "print_problem": False,
                                           "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000}}}
                 opts.update(options)
+                opts.update(self._derivative_options())
                 self._solvers[key] = ca.nlpsol(_fn_name(self.name), "sqpmethod", nlp, opts)
             else:
                 raise ValueError(f"solver must be 'ipopt' or 'sqp', not {solver!r}")

@@ -1,0 +1,165 @@
+"""Exact derivatives of a program whose constraints repeat one function at many nodes.
+
+A DMOCC transcription evaluates the same discrete Euler-Lagrange residual at every
+time node, on the variables of that node and its neighbours. Inlined into one SX
+graph, CasADi forms the Hessian of the Lagrangian over the whole graph: for the
+tip pinch 7 million instructions, 20 s to form and 68 ms to evaluate. Here the
+derivatives are formed once per function instead, on its own arguments, and
+assembled by one constant sparse map from the kernels' values (a few small
+kernels, many calls):
+
+    jac_g = J_plain + sum_e  E_e  J_f(a_e)      A_e
+    H     = H_plain + sum_e  A_e^T  H_f(a_e, E_e^T lam_g)  A_e
+
+for each call ``e`` of a function ``f`` with arguments ``a_e = A_e x + b_e`` (affine in
+the variables ``x``, checked), rows placed by ``E_e``; ``J_f`` and
+``H_f = d^2 (l^T f) / da^2`` are formed once. The rest of the program (costs and
+constraints given as expressions) keeps CasADi's own derivatives (``*_plain``).
+The kernels are compiled to machine code when a C compiler is found
+(:func:`dmocc.compiled.compile_functions`, cached on disk), else run on CasADi's
+virtual machine; both give the same numbers.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from dmocc.compiled import compile_functions
+
+
+def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: list, constraints: list,
+                           g_fn: ca.Function) -> dict[str, ca.Function]:
+    """``{"hess_lag": ..., "jac_g": ...}`` for ``ca.nlpsol`` (see the module docstring)."""
+    ng = sum(c.size for c in constraints)
+    xp = ca.vertcat(x, p)
+    plain = [ca.SX.zeros(c.size) if c.call else blk for c, blk in zip(constraints, g_blocks)]
+    g_plain = ca.vertcat(*plain) if plain else ca.SX(0, 1)
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", ng)
+    lagrangian = lam_f * f + ca.dot(lam_g, g_plain)
+    hess_plain = ca.Function("hess_plain", [x, p, lam_f, lam_g], [ca.hessian(lagrangian, x)[0]])
+    jac_plain = ca.Function("jac_plain", [x, p], [ca.jacobian(g_plain, x)])
+
+    kernels: dict[str, list] = {}
+    calls: dict[str, list] = {}
+    for c in constraints:
+        if not c.call:
+            continue
+        fn, args = c.call
+        key = fn.name()
+        if key in kernels and kernels[key][0] is not fn:
+            raise ValueError(f"two different constraint functions are named {key!r}")
+        if key not in kernels:
+            kernels[key] = [fn, *_kernels(fn)]
+        a = ca.vertcat(*[ca.vec(ca.SX(v)) for v in args])
+        A = ca.jacobian(a, x)
+        if ca.depends_on(A, xp) or ca.depends_on(a, p):
+            raise ValueError(f"the arguments of {key!r} at {c.group} {c.label} must be affine in the variables "
+                             f"and free of parameters")
+        A_num = ca.evalf(A)
+        b_num = ca.evalf(ca.substitute(a, x, ca.DM.zeros(x.shape)))
+        calls.setdefault(key, []).append((A_num, b_num, c.offset, c.size))
+
+    compiled = compile_functions([k for v in kernels.values() for k in v[1:]])
+    X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
+    LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
+    h_plain, j_plain = hess_plain(X, P, LF, LG), jac_plain(X, P)
+    hess = _Scatter(x.shape[0], x.shape[0], upper=True)
+    jac = _Scatter(ng, x.shape[0])
+    hess.add_matrix(hess_plain.sparsity_out(0), h_plain)
+    jac.add_matrix(jac_plain.sparsity_out(0), j_plain)
+    for key, items in calls.items():
+        fn = kernels[key][0]
+        hess_k, jac_k = compiled[key + "_hess"], compiled[key + "_jac"]
+        m, na, nout = len(items), hess_k.size1_in(0), fn.size1_out(0)
+        A_all = ca.DM(ca.vertcat(*[A for A, _, _, _ in items]))
+        b_all = np.concatenate([np.asarray(b).ravel() for _, b, _, _ in items])
+        args = ca.reshape(ca.mtimes(A_all, X) + b_all, na, m)
+        rows = np.concatenate([np.arange(o, o + s) for _, _, o, s in items])
+        lams = ca.reshape(LG[rows.tolist()], nout, m)
+        h_all, j_all = hess_k.map(m)(args, lams), jac_k.map(m)(args)
+        sp_h, sp_j = hess_k.sparsity_out(0), jac_k.sparsity_out(0)
+        h_base, j_base = hess.add_values(h_all), jac.add_values(j_all)
+        for e, (A, _, offset, _) in enumerate(items):
+            A = _rows(A)
+            hess.scatter(sp_h, h_base + e * sp_h.nnz(), A, A)
+            jac.scatter(sp_j, j_base + e * sp_j.nnz(), {i: [(offset + i, 1.0)] for i in range(nout)}, A)
+    hess_lag = ca.Function(f"{name}_hess_lag", [X, P, LF, LG], [hess.assemble()],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    jac_g = ca.Function(f"{name}_jac_g", [X, P], [g_fn(X, P), jac.assemble()], ["x", "p"], ["g", "jac_g_x"])
+    return {"hess_lag": hess_lag, "jac_g": jac_g}
+
+
+def _rows(A) -> dict[int, list[tuple[int, float]]]:
+    """The nonzeros of a constant matrix by row: {row: [(column, value), ...]}."""
+    A = ca.DM(A)
+    sp = A.sparsity()
+    rows, cols = sp.get_triplet()
+    out: dict[int, list[tuple[int, float]]] = {}
+    for r, c, v in zip(rows, cols, np.asarray(A.nonzeros())):
+        out.setdefault(r, []).append((c, float(v)))
+    return out
+
+
+class _Scatter:
+    """A sparse matrix assembled as one constant sparse map from value vectors:
+    ``nonzeros = S @ vertcat(values)``, with entries ``S[k, i] = sum of the coefficients``
+    by which value ``i`` lands on nonzero ``k`` (one evaluation: one sparse product)."""
+
+    def __init__(self, n_rows: int, n_cols: int, upper: bool = False):
+        self.shape, self.upper = (n_rows, n_cols), upper
+        self.values: list[ca.MX] = []
+        self.n_values = 0
+        self.entries: dict[tuple[int, int], dict[int, float]] = {}
+
+    def add_values(self, matrix: ca.MX) -> int:
+        """Append the nonzeros of ``matrix``; returns the index of the first."""
+        base = self.n_values
+        self.values.append(ca.vec(matrix.nz[:]) if matrix.nnz() else ca.MX(0, 1))
+        self.n_values += matrix.nnz()
+        return base
+
+    def add_matrix(self, sparsity: ca.Sparsity, matrix: ca.MX) -> None:
+        """A matrix of the final shape, added as it is."""
+        base = self.add_values(matrix)
+        rows, cols = sparsity.get_triplet()
+        for k, (r, c) in enumerate(zip(rows, cols)):
+            self._add(r, c, base + k, 1.0)
+
+    def scatter(self, sparsity: ca.Sparsity, base: int, left: dict, right: dict) -> None:
+        """Values ``base ...`` with local ``sparsity``, placed as ``L^T local R`` where row i
+        of L (R) is ``left[i]`` (``right[i]``): lists of (global index, coefficient)."""
+        rows, cols = sparsity.get_triplet()
+        for k, (i, j) in enumerate(zip(rows, cols)):
+            for r, a in left.get(i, ()):
+                for c, b in right.get(j, ()):
+                    self._add(r, c, base + k, a * b)
+
+    def _add(self, r: int, c: int, value: int, coefficient: float) -> None:
+        if self.upper and r > c:
+            return
+        slot = self.entries.setdefault((r, c), {})
+        slot[value] = slot.get(value, 0.0) + coefficient
+
+    def assemble(self) -> ca.MX:
+        keys = sorted(self.entries, key=lambda rc: (rc[1], rc[0]))  # column-major, as CasADi stores
+        sp = ca.Sparsity.triplet(*self.shape, [r for r, _ in keys], [c for _, c in keys])
+        rows, cols, vals = [], [], []
+        for k, key in enumerate(keys):
+            for i, coefficient in self.entries[key].items():
+                rows.append(k)
+                cols.append(i)
+                vals.append(coefficient)
+        S = ca.DM.triplet(rows, cols, ca.DM(vals), len(keys), self.n_values)
+        return ca.MX(sp, ca.mtimes(S, ca.vertcat(*self.values)))
+
+
+def _kernels(fn: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """``H_f(a, l) = d^2 (l^T f(a)) / da^2`` and ``J_f(a) = df/da`` on the stacked arguments."""
+    parts = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+    a = ca.vertcat(*[ca.vec(v) for v in parts])
+    out = ca.vec(fn(*parts))
+    lam = ca.SX.sym("l", out.shape[0])
+    hess = ca.Function(f"{fn.name()}_hess", [a, lam], [ca.hessian(ca.dot(lam, out), a)[0]])
+    jac = ca.Function(f"{fn.name()}_jac", [a], [ca.jacobian(out, a)])
+    return hess, jac

@@ -1,0 +1,130 @@
+"""Structured derivatives (dmocc.derivatives): the assembled Hessian of the Lagrangian and
+constraint Jacobian against CasADi's own on the inlined graph and against finite
+differences on the tip pinch; compiled kernels against the virtual machine."""
+
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dmocc.program import MathematicalProgram
+
+N = 12
+
+
+def _pendulum(keep_calls: bool) -> MathematicalProgram:
+    """A swing-up of a pendulum in DEL form: the node residual is one function called at
+    every node on slices of the variables and the time step T / N (affine)."""
+    prog = MathematicalProgram("pendulum")
+    th = prog.new_variables("theta", (N + 1,), -4.0, 4.0, np.linspace(0, np.pi, N + 1))
+    u = prog.new_variables("u", (N,), -3.0, 3.0, 0.1)
+    T = prog.new_variables("T", (1,), 0.5, 3.0, 1.5)
+    a, b, c = ca.SX.sym("a"), ca.SX.sym("b"), ca.SX.sym("c")
+    ua, ub, h = ca.SX.sym("ua"), ca.SX.sym("ub"), ca.SX.sym("h")
+    # midpoint rule, pendulum of unit length and mass: L = 1/2 thdot^2 + cos(th) (g = 1)
+    res = ((b - a) - (c - b)) / h - h / 2 * (ca.sin((a + b) / 2) + ca.sin((b + c) / 2)) + h / 2 * (ua + ub)
+    fn = ca.Function("pendulum_del", [a, b, c, ua, ub, h], [res])
+    dt = T[0] / N
+    prog.add_constraint(th[0], group="start")
+    prog.add_constraint(th[1] - th[0], group="start")
+    prog.add_constraint(th[N] - np.pi, group="end")
+    for n in range(1, N):
+        args = (th[n - 1], th[n], th[n + 1], u[n - 1], u[n], dt)
+        if keep_calls:
+            prog.add_constraint(fn, args=args, group="DEL", label=f"node {n}")
+        else:
+            prog.add_constraint(fn(*args), group="DEL", label=f"node {n}")
+    prog.add_constraint(ca.sumsqr(th[1:] - th[:-1]) - 4.0, -np.inf, 0.0, group="path")
+    prog.add_cost(ca.sumsqr(u) * dt + 0.1 * T[0], "effort")
+    return prog
+
+
+def _reference_derivatives(prog):
+    x, p, f, g, _, _ = prog._functions()
+    lf, lg = ca.SX.sym("lf"), ca.SX.sym("lg", g.shape[0])
+    hess = ca.Function("h", [x, p, lf, lg], [ca.triu(ca.hessian(lf * f + ca.dot(lg, g), x)[0])])
+    jac = ca.Function("j", [x, p], [ca.jacobian(g, x)])
+    return hess, jac
+
+
+def test_assembled_derivatives_equal_casadi_on_the_inlined_graph():
+    prog = _pendulum(keep_calls=True)
+    d = prog._derivative_options()
+    hess_ref, jac_ref = _reference_derivatives(_pendulum(keep_calls=False))
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        x, lf, lg = rng.normal(size=prog.num_vars), rng.normal(), rng.normal(size=prog.num_constraints)
+        x[-1] = 1.0 + rng.random()  # a positive duration
+        np.testing.assert_allclose(np.array(d["hess_lag"](x, [], lf, lg)), np.array(hess_ref(x, [], lf, lg)),
+                                   atol=1e-12, rtol=1e-12)
+        g_val, jac = d["jac_g"](x, [])
+        np.testing.assert_allclose(np.array(jac), np.array(jac_ref(x, [])), atol=1e-12, rtol=1e-12)
+        assert np.allclose(np.array(g_val).ravel(), np.array(prog._functions()[5](x, [])).ravel())
+
+
+def test_kept_calls_solve_like_the_inlined_program():
+    kept, inlined = _pendulum(True).solve(), _pendulum(False).solve()
+    assert kept.success and inlined.success
+    assert abs(kept.cost - inlined.cost) < 1e-8 * max(1.0, abs(inlined.cost))
+    np.testing.assert_allclose(kept.value("theta"), inlined.value("theta"), atol=1e-6)
+
+
+def test_arguments_must_be_affine():
+    prog = MathematicalProgram("bad")
+    x = prog.new_variables("x", (2,))
+    a = ca.SX.sym("a")
+    fn = ca.Function("square_me", [a], [a**2])
+    prog.add_constraint(fn, args=(x[0] * x[1],), group="bad")
+    with pytest.raises(ValueError, match="square_me.*affine"):
+        prog._derivative_options()
+    with pytest.raises(ValueError, match="one output"):
+        prog.add_constraint(fn, args=(x[0], x[1]))
+
+
+def test_tip_pinch_derivatives_against_finite_differences(tip_pinch_j0):
+    """The OCP's kept calls (hand DEL, contact and gap rows): H v and J v against central
+    differences of the Lagrangian's gradient and of g, at the J0 solution."""
+    problem, solution = tip_pinch_j0
+    prog = problem.program
+    d = prog._derivative_options()
+    _, _, _, _, _, g_fn = prog._functions()
+    x0 = prog.pack(solution.variables)
+    p = prog.parameter_values()
+    rng = np.random.default_rng(0)
+    lg = rng.normal(size=prog.num_constraints)
+    v = rng.normal(size=prog.num_vars) * 1e-2
+    x_sym = prog.decision_symbols()
+    grad_f = ca.Function("gf", [x_sym, prog.parameter_symbols()], [ca.gradient(prog._functions()[2], x_sym)])
+
+    def grad_lagrangian(x):
+        jac = np.array(d["jac_g"](x, p)[1])
+        return np.array(grad_f(x, p)).ravel() + jac.T @ lg
+
+    eps = 1e-6
+    h_upper = np.array(d["hess_lag"](x0, p, 1.0, lg))
+    hess = h_upper + np.triu(h_upper, 1).T
+    fd_h = (grad_lagrangian(x0 + eps * v) - grad_lagrangian(x0 - eps * v)) / (2 * eps)
+    assert np.linalg.norm(hess @ v - fd_h) < 1e-5 * max(1.0, np.linalg.norm(fd_h))
+    jac = np.array(d["jac_g"](x0, p)[1])
+    fd_j = (np.array(g_fn(x0 + eps * v, p)).ravel() - np.array(g_fn(x0 - eps * v, p)).ravel()) / (2 * eps)
+    assert np.linalg.norm(jac @ v - fd_j) < 1e-6 * max(1.0, np.linalg.norm(fd_j))
+
+
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
+def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, monkeypatch, capsys):
+    rng = np.random.default_rng(5)
+    x, lf, lg = rng.normal(size=2 * N + 2), 0.7, rng.normal(size=N + 3)
+    x[-1] = 1.2
+    monkeypatch.setenv("DMOCC_COMPILE", "0")
+    vm = _pendulum(True)._derivative_options()
+    monkeypatch.setenv("DMOCC_COMPILE", "1")
+    monkeypatch.setenv("DMOCC_CACHE", str(tmp_path))
+    compiled = _pendulum(True)._derivative_options()
+    assert "compiling 2 derivative kernels" in capsys.readouterr().err
+    assert len(list((tmp_path / "kernels").glob("*.so"))) == 2
+    np.testing.assert_allclose(np.array(compiled["hess_lag"](x, [], lf, lg)), np.array(vm["hess_lag"](x, [], lf, lg)),
+                               atol=1e-13)
+    np.testing.assert_allclose(np.array(compiled["jac_g"](x, [])[1]), np.array(vm["jac_g"](x, [])[1]), atol=1e-13)
+    _pendulum(True)._derivative_options()  # a second build loads the libraries
+    assert "compiling" not in capsys.readouterr().err

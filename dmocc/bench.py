@@ -9,6 +9,13 @@ integrator
     velocity: the deviation of linear and angular momentum from their initial values
     for both integrators (the DEL conserves them to round-off, discrete Noether theorem;
     RK4 drifts), printed and plotted.
+
+derivatives
+    The tip pinch's solver built three ways in one run: the node functions inlined
+    into one SX graph, kept as calls (kernels on CasADi's virtual machine), and kept as
+    calls with compiled kernels (when a C compiler exists; compiled now if not cached).
+    Seconds to form the derivatives, milliseconds per evaluation of the Hessian of the
+    Lagrangian and of the constraint Jacobian at the default guess, and J0 from it.
 """
 
 from __future__ import annotations
@@ -319,4 +326,57 @@ def synergies(out_dir: str | Path | None = None, nodes: int = 10) -> dict:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "synergies_benchmark.json").write_text(json.dumps(report, indent=2))
+    return report
+
+
+def derivatives(scenario: str = "tip_pinch_hard", evaluations: int = 20, out_dir: str | Path | None = None) -> dict:
+    """See the module docstring; prints a table and returns the figures."""
+    import os
+    import shutil
+
+    from dmocc.scenario import load
+
+    variants = [("inlined SX graph", False, "0"), ("kept calls, virtual machine", True, "0")]
+    if shutil.which("cc") or shutil.which("gcc"):
+        variants.append(("kept calls, compiled kernels", True, "1"))
+    report: dict = {"scenario": scenario, "variants": {}}
+    before = os.environ.get("DMOCC_COMPILE")
+    try:
+        for label, keep, compile_flag in variants:
+            os.environ["DMOCC_COMPILE"] = compile_flag
+            problem = load(scenario).problem(keep_calls=keep)
+            prog = problem.program
+            build = prog.prepare("ipopt")
+            x0 = prog.pack(problem.default_initial_guess())
+            p = prog.parameter_values()
+            solver = prog._solver("ipopt", {}, False)
+            hess, jac = solver.get_function("nlp_hess_l"), solver.get_function("nlp_jac_g")
+            lam = np.random.default_rng(0).normal(size=prog.num_constraints)
+            timings = []
+            for fn, fn_args in ((hess, (x0, p, 1.0, lam)), (jac, (x0, p))):
+                fn(*fn_args)
+                t0 = time.perf_counter()
+                for _ in range(evaluations):
+                    fn(*fn_args)
+                timings.append(1e3 * (time.perf_counter() - t0) / evaluations)
+            sol = problem.solve("J0")
+            entry = {"derivatives_s": build, "hess_lag_ms": timings[0], "jac_g_ms": timings[1],
+                     "J0_s": sol.solve_time, "J0_iterations": sol.iterations, "J0_success": sol.success}
+            report["variants"][label] = entry
+            print(f"  {label:30s} derivatives {build:6.1f} s  hess_lag {timings[0]:6.2f} ms  jac_g {timings[1]:6.2f} ms"
+                  f"  J0 {sol.solve_time:6.2f} s ({sol.iterations} it, {'ok' if sol.success else 'FAILED'})",
+                  flush=True)
+    finally:
+        if before is None:
+            os.environ.pop("DMOCC_COMPILE", None)
+        else:
+            os.environ["DMOCC_COMPILE"] = before
+    base = report["variants"]["inlined SX graph"]
+    for label, entry in report["variants"].items():
+        print(f"  {label:30s} build x{base['derivatives_s'] / entry['derivatives_s']:.1f} faster, "
+              f"hess_lag x{base['hess_lag_ms'] / entry['hess_lag_ms']:.1f}, jac_g x{base['jac_g_ms'] / entry['jac_g_ms']:.1f}")
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "derivatives_benchmark.json").write_text(json.dumps(report, indent=2))
     return report

@@ -221,6 +221,8 @@ def _bench(args: argparse.Namespace) -> int:
         bench.runner(out_dir=args.out)
     elif args.which == "synergies":
         bench.synergies(out_dir=args.out)
+    elif args.which == "derivatives":
+        bench.derivatives(out_dir=args.out)
     else:
         bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
@@ -365,8 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "thumb: the five thumb models of table 2.2, both RoMs, 13^5 points each, and the "
                                    "volume change due to thinning the clouds; runner: speed-up of 2 workers over 1 "
                                    "on a 10-task study, and the per-task overhead of the Dask path; synergies: one "
-                                   "sweep (n_z = 15 ... 1, J1 + J2) per grasp, time printed.")
-    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner", "synergies"], help="which benchmark")
+                                   "sweep (n_z = 15 ... 1, J1 + J2) per grasp, time printed; derivatives: the tip pinch's "
+                                   "solver with its node functions inlined, kept as calls, and compiled: build seconds, "
+                                   "Hessian and Jacobian milliseconds, J0.")
+    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner", "synergies", "derivatives"], help="which benchmark")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="thumb: processes")
     p.add_argument("--out", help="directory for the plot and the JSON figures")
     p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable)")

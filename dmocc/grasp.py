@@ -53,6 +53,7 @@ from hand_models.objects import Box, default_face
 from hand_models.loading import BUNDLED
 
 OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
+_CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
 _CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
 OBJECTIVE_NAMES = {
     "J0": "unity (feasibility), eq. 4.46",
@@ -76,11 +77,13 @@ class GraspProblem:
     """The optimal control problem of a scenario, built once (see the module docstring).
 
     ``solve(objective, initial_guess)`` returns a :class:`dmocc.solution.GraspSolution`;
-    the problem is not changed by solving.
+    the problem is not changed by solving. ``keep_calls=False`` inlines the node functions
+    into one SX graph (the same problem; its derivatives take longer to form).
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, keep_calls: bool = True):
         t0 = time.perf_counter()
+        self.keep_calls = keep_calls
         self.scenario = sc = scenario
         self.model = model = load_hand(_hand_source(sc))
         self.obj = object_from_spec(sc.object)
@@ -328,14 +331,17 @@ class GraspProblem:
             points.append(x)
         f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
         # the digits' collision cylinders stay out of the object while the hand reaches: points
-        # on each phalanx axis (ends and middle) keep the phalanx radius from the solid
+        # on each phalanx axis keep the phalanx radius from the solid, spaced so that an edge
+        # of the object between two of them enters by at most _CLEARANCE_DEPTH
         clear = []
         for b in model.bodies:
             if b.cylinder is None or b.link.startswith(("forearm", "wrist", "palm")):
                 continue
             radius, half = b.cylinder
+            spacing = 2.0 * np.sqrt(2.0 * radius * _CLEARANCE_DEPTH - _CLEARANCE_DEPTH**2)
             qb = q[12 * b.index:12 * b.index + 12]
-            clear += [obj.clearance(q_ini, qb[0:3] + s * half * qb[9:12]) - radius for s in (-1.0, 0.0, 1.0)]
+            for s in np.linspace(-1.0, 1.0, int(np.ceil(2.0 * half / spacing)) + 1):
+                clear.append(obj.clearance(q_ini, qb[0:3] + s * half * qb[9:12]) - radius)
         f["clearance"] = ca.Function("clearance", [q], [ca.vertcat(*clear)])
         f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])
         return f
@@ -408,6 +414,12 @@ class GraspProblem:
         qs = [F["phi"](th(n))[0] for n in range(N + 1)]
         E = self._node_calls(F)
 
+        def add_call(fn, lb=0.0, ub=0.0, *, args, group, label):
+            if self.keep_calls:
+                prog.add_constraint(fn, lb, ub, group=group, label=label, args=args)
+            else:  # inlined into the one SX graph (for comparison, ``dmocc bench derivatives``)
+                prog.add_constraint(fn(*args), lb, ub, group=group, label=label)
+
         def tq(n):
             return tau[n, :].T
 
@@ -420,19 +432,19 @@ class GraspProblem:
             return lam[n - k, :].T
 
         # --- hand: initial momentum, DEL at every node, final momentum (rest to rest)
-        prog.add_constraint(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand",
+        add_call(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand",
                             label="node 0")
         for n in range(1, N):
             if n < k:
-                prog.add_constraint(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
+                add_call(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
                                                          dt(n)), group="DEL hand", label=f"node {n}")
             else:
                 # trapezoidal rule for the contact impulse: half a step at the closure node
                 weight = dtm / 2 if n == k else dtm
-                prog.add_constraint(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
+                add_call(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
                                                             dt(n), lm(n), rho, rho_o, o_obj, qo(n), weight),
                                     group="DEL hand", label=f"node {n}")
-        prog.add_constraint(E["final"], args=(th(N - 1), th(N), tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
+        add_call(E["final"], args=(th(N - 1), th(N), tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
                             group="final momentum hand", label=f"node {N}")
 
         # --- object: fixed until closure (eq. 4.43) and at rest there; from the closure node on
@@ -453,7 +465,7 @@ class GraspProblem:
         normal_forces = []
         for n in range(k, N + 1):
             if n > k:
-                prog.add_constraint(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact",
+                add_call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact",
                                     label=f"node {n}")
             fn, cone, tors = F["forces"](qo(n), lm(n), rho_o)
             normal_forces.append(fn)
@@ -473,8 +485,8 @@ class GraspProblem:
         # --- reaching: no penetration of the contact points (gap >= 0) nor of the phalanges
         # (digit clearance >= 0), finger coupling
         for n in range(1, k):
-            prog.add_constraint(E["gap"], 0.0, np.inf, args=(th(n), rho), group="gap", label=f"node {n}")
-            prog.add_constraint(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance",
+            add_call(E["gap"], 0.0, np.inf, args=(th(n), rho), group="gap", label=f"node {n}")
+            add_call(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance",
                                 label=f"node {n}")
         for n in range(0, k):
             for pip, dip in self._coupled_pairs():

@@ -23,6 +23,7 @@ import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 
@@ -43,22 +44,20 @@ def compiler() -> str | None:
     return cc
 
 
-def compile_functions(functions: list[ca.Function], progress=None) -> dict[str, ca.Function]:
-    """The functions by name, each replaced by its compiled library when compiling is on
-    (compiled now if not in the cache)."""
-    out = {f.name(): f for f in functions}
+def compile_functions(specs: list[tuple[str, str, Callable[[], ca.Function]]], progress=None
+                      ) -> dict[str, ca.Function]:
+    """Functions by name from ``(name, digest, build)`` triples: ``build()`` forms the SX
+    function; with compiling on, the compiled library named by ``digest`` (of whatever the
+    function is formed from) is loaded from the cache, and compiled first if missing, so a
+    cached kernel is never formed again."""
     cc = compiler()
     if cc is None:
-        return out
+        return {name: build() for name, _, build in specs}
     folder = cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
-    todo, paths = [], {}
-    for f in functions:
-        digest = hashlib.sha1((ca.__version__ + " ".join(FLAGS) + f.serialize()).encode()).hexdigest()[:16]
-        path = folder / f"{f.name()}_{digest}.so"
-        paths[f.name()] = path
-        if not path.exists():
-            todo.append((f, path))
+    tag = hashlib.sha1((ca.__version__ + " ".join(FLAGS)).encode()).hexdigest()[:6]
+    paths = {name: folder / f"{name}_{digest[:16]}_{tag}.so" for name, digest, _ in specs}
+    todo = [(build(), paths[name]) for name, _, build in specs if not paths[name].exists()]
     if todo:
         say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
         size = sum(f.n_instructions() for f, _ in todo)
@@ -68,9 +67,7 @@ def compile_functions(functions: list[ca.Function], progress=None) -> dict[str, 
         with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
             list(pool.map(lambda item: _compile(cc, *item), todo))
         say(f"compiled in {time.perf_counter() - t0:.0f} s")
-    for name, path in paths.items():
-        out[name] = ca.external(name, str(path))
-    return out
+    return {name: ca.external(name, str(path)) for name, path in paths.items()}
 
 
 def _compile(cc: str, f: ca.Function, path: Path) -> None:

@@ -22,6 +22,9 @@ virtual machine; both give the same numbers.
 
 from __future__ import annotations
 
+import functools
+import hashlib
+
 import casadi as ca
 import numpy as np
 
@@ -50,7 +53,7 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
         if key in kernels and kernels[key][0] is not fn:
             raise ValueError(f"two different constraint functions are named {key!r}")
         if key not in kernels:
-            kernels[key] = [fn, *_kernels(fn)]
+            kernels[key] = [fn]
         a = ca.vertcat(*[ca.vec(ca.SX(v)) for v in args])
         A = ca.jacobian(a, x)
         if ca.depends_on(A, xp) or ca.depends_on(a, p):
@@ -60,7 +63,12 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
         b_num = ca.evalf(ca.substitute(a, x, ca.DM.zeros(x.shape)))
         calls.setdefault(key, []).append((A_num, b_num, c.offset, c.size))
 
-    compiled = compile_functions([k for v in kernels.values() for k in v[1:]])
+    specs = []
+    for key, (fn,) in kernels.items():
+        digest = hashlib.sha1(fn.serialize().encode()).hexdigest()
+        build = functools.lru_cache(maxsize=1)(lambda fn=fn: _kernels(fn))
+        specs += [(f"{key}_hess", digest, lambda b=build: b()[0]), (f"{key}_jac", digest, lambda b=build: b()[1])]
+    compiled = compile_functions(specs)
     X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
     LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
     h_plain, j_plain = hess_plain(X, P, LF, LG), jac_plain(X, P)

@@ -43,17 +43,15 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
     hess_plain = ca.Function("hess_plain", [x, p, lam_f, lam_g], [ca.hessian(lagrangian, x)[0]])
     jac_plain = ca.Function("jac_plain", [x, p], [ca.jacobian(g_plain, x)])
 
-    kernels: dict[str, list] = {}
+    functions: dict[str, ca.Function] = {}
     calls: dict[str, list] = {}
     for c in constraints:
         if not c.call:
             continue
         fn, args = c.call
         key = fn.name()
-        if key in kernels and kernels[key][0] is not fn:
+        if functions.setdefault(key, fn) is not fn:
             raise ValueError(f"two different constraint functions are named {key!r}")
-        if key not in kernels:
-            kernels[key] = [fn]
         a = ca.vertcat(*[ca.vec(ca.SX(v)) for v in args])
         A = ca.jacobian(a, x)
         if ca.depends_on(A, xp) or ca.depends_on(a, p):
@@ -64,7 +62,7 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
         calls.setdefault(key, []).append((A_num, b_num, c.offset, c.size))
 
     specs = []
-    for key, (fn,) in kernels.items():
+    for key, fn in functions.items():
         digest = hashlib.sha1(fn.serialize().encode()).hexdigest()
         build = functools.lru_cache(maxsize=1)(lambda fn=fn: _kernels(fn))
         specs += [(f"{key}_hess", digest, lambda b=build: b()[0]), (f"{key}_jac", digest, lambda b=build: b()[1])]
@@ -77,7 +75,7 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
     hess.add_matrix(hess_plain.sparsity_out(0), h_plain)
     jac.add_matrix(jac_plain.sparsity_out(0), j_plain)
     for key, items in calls.items():
-        fn = kernels[key][0]
+        fn = functions[key]
         hess_k, jac_k = compiled[key + "_hess"], compiled[key + "_jac"]
         m, na, nout = len(items), hess_k.size1_in(0), fn.size1_out(0)
         A_all = ca.DM(ca.vertcat(*[A for A, _, _, _ in items]))

@@ -28,6 +28,14 @@ import numpy as np
 import pinocchio as pin
 
 
+def _write_report(out_dir: str | Path | None, name: str, report: dict) -> None:
+    """``OUT_DIR/NAME_benchmark.json`` when an output directory is given."""
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{name}_benchmark.json").write_text(json.dumps(report, indent=2))
+
+
 def _rk4(m, theta0, v0, dt, n_steps, observe):
     """Explicit RK4 of Pinocchio's ABA (no torques) on model ``m``; ``observe(data, q, v)``
     at every step, stacked. Returns the observations and the wall time."""
@@ -221,10 +229,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
         report["scenarios"][name] = entry
     report["total_s"] = time.perf_counter() - t_all
     print(f"  all scenarios: {report['total_s']:.1f} s (including problem and solver construction)")
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "grasp_benchmark.json").write_text(json.dumps(report, indent=2))
+    _write_report(out_dir, "grasp", report)
     return report
 
 
@@ -258,10 +263,7 @@ def thumb(workers: int = 2, out_dir: str | Path | None = None) -> dict:
     report = {"wall_s": wall, "workers": workers, "full_volume_cm3": full * 1e6, "thinned_volume_cm3": thinned * 1e6,
               "full_alpha_shape_s": t_full,
               "tasks": {f"{m}_{rom}": r[rom]["seconds"] for m, r in results.items() for rom in r}}
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "thumb_benchmark.json").write_text(json.dumps(report, indent=2))
+    _write_report(out_dir, "thumb", report)
     return report
 
 
@@ -296,10 +298,7 @@ def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
               "dask_overhead_per_task_s": (times["dask_2"] - times["pool_2"]) / n_tasks}
     print(f"  speed-up of 2 workers over 1: {report['speedup_2_over_1']:.2f}x; Dask path overhead per task "
           f"{report['dask_overhead_per_task_s'] * 1e3:+.0f} ms against the local pool")
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "runner_benchmark.json").write_text(json.dumps(report, indent=2))
+    _write_report(out_dir, "runner", report)
     return report
 
 
@@ -322,10 +321,7 @@ def synergies(out_dir: str | Path | None = None, nodes: int = 10) -> dict:
               f"{1e3 * ipopt / iterations:.1f} ms each); "
               f"closed (J1 < 1e-10 m^2) for n_z = {[15 - k for k, r in enumerate(solves) if r.J1 < 1e-10]}",
               flush=True)
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "synergies_benchmark.json").write_text(json.dumps(report, indent=2))
+    _write_report(out_dir, "synergies", report)
     return report
 
 
@@ -375,8 +371,5 @@ def derivatives(scenario: str = "tip_pinch_hard", evaluations: int = 20, out_dir
     for label, entry in report["variants"].items():
         print(f"  {label:30s} build x{base['derivatives_s'] / entry['derivatives_s']:.1f} faster, "
               f"hess_lag x{base['hess_lag_ms'] / entry['hess_lag_ms']:.1f}, jac_g x{base['jac_g_ms'] / entry['jac_g_ms']:.1f}")
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "derivatives_benchmark.json").write_text(json.dumps(report, indent=2))
+    _write_report(out_dir, "derivatives", report)
     return report

@@ -29,7 +29,7 @@ they are forces (N, N m) and a tolerance of 1e-8 means something physical. The
 hand's DEL rows, the contact rows and the reaching clearances are node functions
 of the joint angles, kept as calls (``MathematicalProgram.add_constraint(f,
 args=...)``): their Hessians are formed once per function, not once per node
-(tip pinch: 6 s instead of about 30 s to build the solver), and can be compiled
+(tip pinch: 8.7 s instead of 41.3 s to form them, ``dmocc bench derivatives``), and can be compiled
 (``dmocc --compile``).
 
 The objectives J0-J4 (eq. 4.46-4.50) are all in the program, weighted by
@@ -348,8 +348,8 @@ class GraspProblem:
 
     def _node_calls(self, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
         """The node functions of the joint angles that the program keeps as calls: the
-        hand's DEL residuals (with ``q = Phi(theta)``, ``P = dPhi/dtheta`` inside), contact
-        and gap rows. Their derivatives are formed once for all nodes."""
+        hand's DEL residuals (with ``q = Phi(theta)``, ``P = dPhi/dtheta`` inside), contact,
+        gap and digit clearance rows. Their derivatives are formed once for all nodes."""
         nu = self.model.nu
         th_p, th, th_n = (ca.SX.sym(s, nu) for s in ("theta_prev", "theta", "theta_next"))
         (q_p, _), (q, P), (q_n, _) = (F["phi"](t) for t in (th_p, th, th_n))
@@ -432,20 +432,19 @@ class GraspProblem:
             return lam[n - k, :].T
 
         # --- hand: initial momentum, DEL at every node, final momentum (rest to rest)
-        add_call(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand",
-                            label="node 0")
+        add_call(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand", label="node 0")
         for n in range(1, N):
             if n < k:
-                add_call(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
-                                                         dt(n)), group="DEL hand", label=f"node {n}")
+                add_call(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1), dt(n)),
+                         group="DEL hand", label=f"node {n}")
             else:
                 # trapezoidal rule for the contact impulse: half a step at the closure node
                 weight = dtm / 2 if n == k else dtm
-                add_call(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1),
-                                                            dt(n), lm(n), rho, rho_o, o_obj, qo(n), weight),
-                                    group="DEL hand", label=f"node {n}")
+                add_call(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1), dt(n),
+                                                 lm(n), rho, rho_o, o_obj, qo(n), weight),
+                         group="DEL hand", label=f"node {n}")
         add_call(E["final"], args=(th(N - 1), th(N), tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
-                            group="final momentum hand", label=f"node {N}")
+                 group="final momentum hand", label=f"node {N}")
 
         # --- object: fixed until closure (eq. 4.43) and at rest there; from the closure node on
         # it moves under gravity and the contact forces only (its discrete Legendre transform at
@@ -465,8 +464,7 @@ class GraspProblem:
         normal_forces = []
         for n in range(k, N + 1):
             if n > k:
-                add_call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact",
-                                    label=f"node {n}")
+                add_call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
             fn, cone, tors = F["forces"](qo(n), lm(n), rho_o)
             normal_forces.append(fn)
             prog.add_constraint(fn, -np.inf, 0.0, group="normal force", label=f"node {n}")
@@ -486,8 +484,7 @@ class GraspProblem:
         # (digit clearance >= 0), finger coupling
         for n in range(1, k):
             add_call(E["gap"], 0.0, np.inf, args=(th(n), rho), group="gap", label=f"node {n}")
-            add_call(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance",
-                                label=f"node {n}")
+            add_call(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance", label=f"node {n}")
         for n in range(0, k):
             for pip, dip in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - 2.0 / 3.0 * theta[n, pip], group="finger coupling",
@@ -694,6 +691,16 @@ class GraspProblem:
                       torsional_friction=self.scenario.torsional_friction)
         return {"Q1": isotropy_index(G), "Q2": uniformity_index(H), "sigma_min_G": min_singular_value(G),
                 "epsilon_L1": ferrari_canny(**wrench), "force_closure": float(force_closure(**wrench))}
+
+    def reaching_penetration(self, solution) -> float:
+        """Deepest entry (m) of any collision geometry of the hand into the object at the
+        reaching nodes ``0 .. N_k - 1``, by coal's signed distance on the URDF geometry
+        (independent of the clearance rows the program uses); 0 when nothing enters."""
+        q_obj, shape = self.q_obj_start, self.obj.coal_geometry()
+        rotation = q_obj[3:].reshape(3, 3).T
+        deepest = [min(self.model.signed_distances(theta, shape, rotation, q_obj[:3]).values())
+                   for theta in solution.variables["theta"][:self.nk]]
+        return max(0.0, -min(deepest))
 
     def problem_size(self) -> dict:
         """Variables, equality and inequality constraints (as in thesis table 5.1)."""

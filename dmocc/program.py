@@ -250,8 +250,8 @@ class MathematicalProgram:
 
     def _derivative_options(self) -> dict:
         """``hess_lag`` and ``jac_g`` assembled from the kept calls (none: CasADi's own)."""
-        if not any(c.call for c in self._constraints):
-            return {}
+        if self._sx is ca.MX or not any(c.call for c in self._constraints):
+            return {}  # an MX graph keeps its calls itself
         if "derivatives" not in self._solvers:
             from dmocc.derivatives import structured_derivatives
 

@@ -39,6 +39,7 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
         _log(f"[{sc.name}] solving {objective} ({OBJECTIVE_NAMES[objective]}) ...")
         sol = problem.solve(objective, initial_guess=guess, solver=solver, verbose=verbose)
         sol.info["quality"] = problem.quality_at_closure(sol)
+        sol.info["reaching_penetration"] = problem.reaching_penetration(sol)
         sol.save(out / objective)
         _log("  " + sol.summary().replace("\n", "\n  "))
         solutions[objective] = sol
@@ -139,6 +140,12 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            "epsilon_L1: Ferrari-Canny epsilon of the L1 grasp wrench space (8-edge cones, moments over the "
            "largest contact distance); force_closure: 1 if the contacts resist every wrench (LP). "
            "Two hard contacts leave the spin about their line free: sigma_min_G = epsilon_L1 = 0 there."]
+    md += ["", "## Digits during reaching", "",
+           "| solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols),
+           "| deepest entry into the object (mm) | "
+           + " | ".join(f"{1e3 * solutions[j].info.get('reaching_penetration', float('nan')):.2f}" for j in objs) + " |",
+           "", "Coal's signed distance between every collision geometry of the hand and the object at the "
+           "reaching nodes 0 ... N_k - 1 (acceptance: at most 1 mm)."]
     md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
            "|---|---|---|---|---|---|"]
     for j in objs:

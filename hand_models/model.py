@@ -249,6 +249,27 @@ class HandModel:
         v[3:6] = rot @ ang
         return v
 
+    def signed_distances(self, theta: np.ndarray, shape, rotation: np.ndarray, translation: np.ndarray,
+                         kind=None) -> dict[str, float]:
+        """Signed distance (m, negative inside) from each collision geometry of the hand at
+        Pinocchio configuration ``theta`` to the coal ``shape`` placed at ``rotation``,
+        ``translation``, by coal; ``kind`` (a coal class) keeps only geometries of that type."""
+        import coal
+
+        data, gdata = self.pin_model.createData(), self.pin_geometry.createData()
+        pin.updateGeometryPlacements(self.pin_model, data, self.pin_geometry, gdata, np.asarray(theta, float))
+        shape_tf = coal.Transform3s(np.asarray(rotation, float), np.asarray(translation, float))
+        out = {}
+        for go, m in zip(self.pin_geometry.geometryObjects, gdata.oMg):
+            if kind is not None and not isinstance(go.geometry, kind):
+                continue
+            req, res = coal.DistanceRequest(), coal.DistanceResult()
+            req.enable_signed_distance = True
+            req.gjk_tolerance = 1e-9
+            out[go.name] = float(coal.distance(go.geometry, coal.Transform3s(m.rotation, m.translation), shape,
+                                               shape_tf, req, res))
+        return out
+
     def theta_from_director_q(self, q: np.ndarray) -> np.ndarray:
         """A Pinocchio configuration whose director configuration is ``q`` (the
         inverse of :meth:`director_q` for revolute and free joints), found by

@@ -53,32 +53,17 @@ def penetration(problem: ClosureProblem, result: ClosureResult) -> dict[str, flo
     """Signed distance (m, negative = penetration) from each digit cylinder of the hand to
     the object at the final posture, with coal."""
     import coal
-    import pinocchio as pin
 
-    model, g = problem.model, problem.grasp
-    data, gdata = model.pin_model.createData(), model.pin_geometry.createData()
-    pin.forwardKinematics(model.pin_model, data, result.thetas[-1])
-    pin.updateGeometryPlacements(model.pin_model, data, model.pin_geometry, gdata)
+    g = problem.grasp
     if g.shape == "sphere":
-        shape, pose = coal.Sphere(result.radius), np.eye(4)
+        shape, rotation = coal.Sphere(result.radius), np.eye(3)
     else:
         shape = coal.Cylinder(result.radius, 2 * g.half_length)
         a = np.asarray(g.axis, float) / np.linalg.norm(g.axis)
         x = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 0, 1.0])
         x /= np.linalg.norm(x)
-        pose = np.eye(4)
-        pose[:3, :3] = np.column_stack([x, np.cross(a, x), a])
-    pose[:3, 3] = g.centre
-    obj_tf = coal.Transform3s(pose[:3, :3], pose[:3, 3])
-    out = {}
-    for go, M in zip(model.pin_geometry.geometryObjects, gdata.oMg):
-        if not isinstance(go.geometry, coal.Cylinder):
-            continue
-        req, res = coal.DistanceRequest(), coal.DistanceResult()
-        req.gjk_tolerance = 1e-9
-        out[go.name] = float(coal.distance(go.geometry, coal.Transform3s(M.rotation, M.translation), shape, obj_tf,
-                                           req, res))
-    return out
+        rotation = np.column_stack([x, np.cross(a, x), a])
+    return problem.model.signed_distances(result.thetas[-1], shape, rotation, g.centre, kind=coal.Cylinder)
 
 
 def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15, 0, -1),

@@ -1,8 +1,6 @@
 """Every bundled scenario loads, builds and is feasible; the full studies are marked slow."""
 
-import coal
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from dmocc.grasp import OBJECTIVES
@@ -27,27 +25,7 @@ def test_scenario_is_feasible_from_its_default_guess(name, request):
     assert sol.success, sol.summary()
     assert sol.max_violation <= 1e-8, sol.worst_violation()
     assert np.all(sol.derived["normal_force"] < 0)
-    assert _deepest_penetration(problem, sol) < 1e-3  # no digit enters the object by more than 1 mm
-
-
-def _deepest_penetration(problem, sol) -> float:
-    """Largest depth (m) by which any collision geometry of the hand enters the object at the
-    reaching nodes (coal, signed distance)."""
-    model = problem.model
-    q_obj = problem.q_obj_start
-    obj_tf = coal.Transform3s(q_obj[3:].reshape(3, 3).T, q_obj[:3])
-    geometry = problem.obj.coal_geometry()
-    data, gdata = model.pin_model.createData(), pin.GeometryData(model.pin_geometry)
-    worst = 0.0
-    for theta in sol.variables["theta"][:problem.nk]:
-        pin.updateGeometryPlacements(model.pin_model, data, model.pin_geometry, gdata, theta)
-        for i, go in enumerate(model.pin_geometry.geometryObjects):
-            req, res = coal.DistanceRequest(), coal.DistanceResult()
-            req.enable_signed_distance = True
-            m = gdata.oMg[i]
-            dist = coal.distance(go.geometry, coal.Transform3s(m.rotation, m.translation), geometry, obj_tf, req, res)
-            worst = max(worst, -dist)
-    return worst
+    assert problem.reaching_penetration(sol) < 1e-3  # no digit enters the object by more than 1 mm
 
 
 def test_a_larger_hand_solves_the_same_task():
@@ -87,4 +65,4 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
 
     problem = load(name).problem()
     for objective in OBJECTIVES:
-        assert _deepest_penetration(problem, GraspSolution.load(tmp_path / objective)) < 1e-3, objective
+        assert problem.reaching_penetration(GraspSolution.load(tmp_path / objective)) < 1e-3, objective

@@ -151,6 +151,44 @@ class GraspProblem:
                 rows.append(ca.dot(qb[9:12], o))
         return ca.vertcat(*rows)
 
+    def _shared_bodies(self) -> dict[int, int]:
+        """Contacts on a digit body that an earlier contact is on already: ``{c: first}``."""
+        first, shared = {}, {}
+        for c, spec in enumerate(self.scenario.contacts):
+            if spec.body in first:
+                shared[c] = first[spec.body]
+            else:
+                first[spec.body] = c
+        return shared
+
+    def _held_contact_rows(self, q, qo, rho, rho_o, o_obj):
+        """The contact constraints after the closure node, without their redundant rows.
+
+        Two contacts of one digit body with the object fix the distance of their points on
+        both bodies, so once the closure rows hold at node ``k`` (eq. 3.9-3.11 for every
+        contact), one of the second contact's three position rows follows from the other
+        five at every later node, and its soft-contact row from the first contact's. Kept
+        in, those rows make the constraint Jacobian rank-deficient (by one row per node and
+        shared body), which IPOPT can only regularise. So the second contact keeps its
+        position error ``e`` along the object normal ``n`` and along ``n x d/|d|`` (``d`` from
+        the first contact to it): two rows. The contact forces are unchanged (three
+        multipliers per contact in the DEL equations)."""
+        shared = self._shared_bodies()
+        rows = []
+        for c in range(self.nc):
+            x, _, qb = self._digit(q, c, rho[c, :].T)
+            e = x - self.obj.point(qo, rho_o[c, :].T)
+            if c in shared:
+                d = x - self._digit(q, shared[c], rho[shared[c], :].T)[0]
+                n = self.obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])[:, 0]
+                rows.append(ca.vertcat(ca.dot(n, e), ca.dot(ca.cross(n, d), e) / ca.norm_2(d)))
+                continue
+            rows.append(e)
+            if self.rows == 4:
+                o = o_obj[c, 0] * qo[3:6] + o_obj[c, 1] * qo[6:9] + o_obj[c, 2] * qo[9:12]
+                rows.append(ca.dot(qb[9:12], o))
+        return ca.vertcat(*rows)
+
     # ------------------------------------------------------------------ closure posture
     def _closure_posture(self) -> dict:
         """A kinematic grasp posture: joint angles, contact points (and the object position
@@ -368,7 +406,8 @@ class GraspProblem:
             "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h)]),
             "final": ca.Function("hand_final", [th_p, th, tau_p, h, *contact],
                                  [F["final"](q_p, q, P, tau_p, h, *contact)]),
-            "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj], [F["contact"](q, qo, rho, rho_o, o_obj)]),
+            "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
+                                   [self._held_contact_rows(q, qo, rho, rho_o, o_obj)]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
             "clearance": ca.Function("hand_clearance", [th], [F["clearance"](q)]),
         }

@@ -163,3 +163,33 @@ def test_quality_at_closure_agrees_with_the_textbook_grasp_matrix(tip_pinch):
     assert q["Q1"] == pytest.approx(isotropy_index(G), rel=1e-6)
     assert 0 < q["Q2"] <= 1
     assert q["epsilon_L1"] == 0.0 and q["force_closure"] == 0.0 and q["sigma_min_G"] < 1e-9
+
+
+@pytest.mark.parametrize("name, shared", [("lateral_pinch", 1), ("palmar_pinch", 2)])
+def test_contacts_after_closure_have_no_redundant_rows(name, shared):
+    """Two contacts on one phalanx: at the closure posture the full contact rows (three per
+    contact) are rank-deficient by one per shared phalanx in the hand's joint angles and the
+    object's six motions, and they vanish; the rows kept after closure vanish there too, are
+    that many fewer and have full rank (independent reference: the rank of the full rows)."""
+    import casadi as ca
+
+    from dmocc.lagrangian import rigid_body_null_space
+
+    problem = load(name).problem()
+    c = problem.closure
+    theta, xi = ca.SX.sym("theta", problem.model.nu), ca.SX.sym("xi", 6)
+    qo = problem.q_obj_start + rigid_body_null_space(ca.DM(problem.q_obj_start)) @ xi
+    rho, rho_o = ca.DM(c["rho"]), ca.DM(c["rho_obj"])
+    full = problem._contact_rows(problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0))
+    held = problem._held_contact_rows(
+        problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0))
+    at = dict(theta=c["theta"], xi=np.zeros(6))
+    for rows in (full, held):
+        f = ca.Function("f", [theta, xi], [rows, ca.jacobian(rows, ca.vertcat(theta, xi))])
+        value, jac = (np.asarray(a) for a in f(at["theta"], at["xi"]))
+        assert np.max(np.abs(value)) < 1e-8
+        rank = np.linalg.matrix_rank(jac, tol=1e-8 * np.abs(jac).max())
+        if rows is full:
+            assert (jac.shape[0], rank) == (3 * problem.nc, 3 * problem.nc - shared)
+        else:
+            assert (jac.shape[0], rank) == (3 * problem.nc - shared,) * 2

@@ -158,3 +158,24 @@ def test_theta_from_director_q_inverts_director_q(models, rng):
     model = models("two_finger")
     theta = model.random_theta(rng)
     np.testing.assert_allclose(model.theta_from_director_q(model.director_q(theta)), theta, atol=1e-10)
+
+
+@pytest.mark.parametrize("gap", [2e-3, -1e-3])
+def test_signed_distances_to_a_sphere_beside_a_phalanx(models, rng, gap):
+    """A sphere of radius R centred at D = r + R + gap beside a phalanx cylinder of radius r
+    (off its axis, at mid-length) is ``gap`` away from it, negative inside (analytic)."""
+    import coal
+
+    model = models("two_finger")
+    theta = pin.randomConfiguration(model.pin_model)
+    data, gdata = model.pin_model.createData(), model.pin_geometry.createData()
+    pin.updateGeometryPlacements(model.pin_model, data, model.pin_geometry, gdata, theta)
+    i = model.pin_geometry.getGeometryId("index_middle_0")
+    r, radius = model.pin_geometry.geometryObjects[i].geometry.radius, 0.01
+    direction = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0])  # across the cylinder axis (z)
+    centre = gdata.oMg[i].act((r + radius + gap) * direction)
+    out = model.signed_distances(theta, coal.Sphere(radius), np.eye(3), centre)
+    assert out["index_middle_0"] == pytest.approx(gap, abs=1e-6)
+    assert set(out) == {go.name for go in model.pin_geometry.geometryObjects}
+    only = model.signed_distances(theta, coal.Sphere(radius), np.eye(3), centre, kind=coal.Box)
+    assert set(only) == {"palm_0"}

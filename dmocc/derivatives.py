@@ -33,7 +33,9 @@ from dmocc.compiled import compile_functions
 
 def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: list, constraints: list,
                            g_fn: ca.Function) -> dict[str, ca.Function]:
-    """``{"hess_lag": ..., "jac_g": ...}`` for ``ca.nlpsol`` (see the module docstring)."""
+    """The ``ca.nlpsol`` derivative options by plugin (see the module docstring): for IPOPT
+    ``{"hess_lag": upper triangle, "jac_g": ...}``, for sqpmethod ``{"hess_lag": whole,
+    "jac_fg": ...}``."""
     ng = sum(c.size for c in constraints)
     xp = ca.vertcat(x, p)
     plain = [ca.SX.zeros(c.size) if c.call else blk for c, blk in zip(constraints, g_blocks)]
@@ -90,10 +92,19 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
             A = _rows(A)
             hess.scatter(sp_h, h_base + e * sp_h.nnz(), A, A)
             jac.scatter(sp_j, j_base + e * sp_j.nnz(), {i: [(offset + i, 1.0)] for i in range(nout)}, A)
-    hess_lag = ca.Function(f"{name}_hess_lag", [X, P, LF, LG], [hess.assemble()],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    jac_g = ca.Function(f"{name}_jac_g", [X, P], [g_fn(X, P), jac.assemble()], ["x", "p"], ["g", "jac_g_x"])
-    return {"hess_lag": hess_lag, "jac_g": jac_g}
+    H, J = hess.assemble(), jac.assemble()
+    hess_lag = ca.Function(f"{name}_hess_lag", [X, P, LF, LG], [H], ["x", "p", "lam_f", "lam_g"],
+                           ["triu_hess_gamma_x_x"])
+    jac_g = ca.Function(f"{name}_jac_g", [X, P], [g_fn(X, P), J], ["x", "p"], ["g", "jac_g_x"])
+    # CasADi's sqpmethod takes the whole symmetric Hessian, and the objective's value and
+    # gradient together with the constraint Jacobian
+    hess_full = ca.Function(f"{name}_hess_lag_full", [X, P, LF, LG], [H + ca.triu(H, False).T],
+                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    fg = ca.Function("fg", [x, p], [f, ca.gradient(f, x)])
+    f_val, grad_f = fg(X, P)
+    jac_fg = ca.Function(f"{name}_jac_fg", [X, P], [f_val, grad_f, g_fn(X, P), J], ["x", "p"],
+                         ["f", "grad_f_x", "g", "jac_g_x"])
+    return {"ipopt": {"hess_lag": hess_lag, "jac_g": jac_g}, "sqpmethod": {"hess_lag": hess_full, "jac_fg": jac_fg}}
 
 
 def _rows(A) -> dict[int, list[tuple[int, float]]]:

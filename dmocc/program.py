@@ -248,8 +248,9 @@ class MathematicalProgram:
                                           ca.Function("g", [x, p], [g]))
         return self._solvers["functions"]
 
-    def _derivative_options(self) -> dict:
-        """``hess_lag`` and ``jac_g`` assembled from the kept calls (none: CasADi's own)."""
+    def _derivative_options(self, plugin: str = "ipopt") -> dict:
+        """The derivatives assembled from the kept calls, as options of the nlpsol ``plugin``
+        (``ipopt`` or ``sqpmethod``; none: CasADi's own)."""
         if self._sx is ca.MX or not any(c.call for c in self._constraints):
             return {}  # an MX graph keeps its calls itself
         if "derivatives" not in self._solvers:
@@ -258,7 +259,7 @@ class MathematicalProgram:
             x, p, f, g, _, g_fn = self._functions()
             self._solvers["derivatives"] = structured_derivatives(self.name, x, p, f, self._g, self._constraints,
                                                                   g_fn)
-        return self._solvers["derivatives"]
+        return self._solvers["derivatives"][plugin]
 
     def _solver(self, solver: str, options: dict, verbose: bool):
         key = (solver, repr(sorted(options.items())), verbose)
@@ -285,7 +286,7 @@ class MathematicalProgram:
                         "qpsol_options": {"error_on_fail": False, "print_problem": False,
                                           "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000}}}
                 opts.update(options)
-                opts.update(self._derivative_options())
+                opts.update(self._derivative_options("sqpmethod"))
                 self._solvers[key] = ca.nlpsol(_fn_name(self.name), "sqpmethod", nlp, opts)
             else:
                 raise ValueError(f"solver must be 'ipopt' or 'sqp', not {solver!r}")

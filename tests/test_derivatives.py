@@ -63,11 +63,30 @@ def test_assembled_derivatives_equal_casadi_on_the_inlined_graph():
         assert np.allclose(np.array(g_val).ravel(), np.array(prog._functions()[5](x, [])).ravel())
 
 
-def test_kept_calls_solve_like_the_inlined_program():
-    kept, inlined = _pendulum(True).solve(), _pendulum(False).solve()
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_kept_calls_solve_like_the_inlined_program(solver):
+    kept, inlined = _pendulum(True).solve(solver), _pendulum(False).solve(solver)
     assert kept.success and inlined.success
     assert abs(kept.cost - inlined.cost) < 1e-8 * max(1.0, abs(inlined.cost))
     np.testing.assert_allclose(kept.value("theta"), inlined.value("theta"), atol=1e-6)
+
+
+def test_sqp_gets_the_whole_hessian_and_the_objective_gradient():
+    prog = _pendulum(keep_calls=True)
+    d = prog._derivative_options("sqpmethod")
+    x_, p_, f_, g_, _, _ = _pendulum(keep_calls=False)._functions()
+    lf_, lg_ = ca.SX.sym("lf"), ca.SX.sym("lg", g_.shape[0])
+    hess_ref = ca.Function("h", [x_, p_, lf_, lg_], [ca.hessian(lf_ * f_ + ca.dot(lg_, g_), x_)[0]])
+    grad_ref = ca.Function("gr", [x_, p_], [f_, ca.gradient(f_, x_)])
+    rng = np.random.default_rng(4)
+    x, lf, lg = rng.normal(size=prog.num_vars), rng.normal(), rng.normal(size=prog.num_constraints)
+    x[-1] = 1.0 + rng.random()
+    np.testing.assert_allclose(np.array(d["hess_lag"](x, [], lf, lg)), np.array(hess_ref(x, [], lf, lg)),
+                               atol=1e-12, rtol=1e-12)
+    f_val, grad, _, _ = d["jac_fg"](x, [])
+    f_ref, grad_r = grad_ref(x, [])
+    assert float(f_val) == pytest.approx(float(f_ref), rel=1e-12)
+    np.testing.assert_allclose(np.array(grad), np.array(grad_r), atol=1e-12, rtol=1e-12)
 
 
 def test_arguments_must_be_affine():

@@ -3,8 +3,8 @@
 CasADi runs an SX function on its virtual machine (about 10 ns per instruction
 here); the same function as C compiled by gcc runs several times faster. The
 kernels of :mod:`dmocc.derivatives` are compiled once per machine: the shared
-library is named by a digest of the function, the CasADi version and the compiler
-flags, kept in ``$DMOCC_CACHE`` (default ``~/.cache/dmocc``) and loaded with
+library is named by a digest of the function, the CasADi version, the compiler's
+``--version`` line and the flags, kept in ``$DMOCC_CACHE`` (default ``~/.cache/dmocc``) and loaded with
 ``casadi.external`` on later runs. Compiling is opt-in (``DMOCC_COMPILE=1``, or
 ``--compile`` on the command line): gcc needs minutes for the tip pinch's kernels
 (about 1.3 million instructions; once per machine and scenario structure), which
@@ -14,6 +14,7 @@ machine evaluates the same derivatives. Kernels compile in parallel, one per cor
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -55,7 +56,7 @@ def compile_functions(specs: list[tuple[str, str, Callable[[], ca.Function]]], p
         return {name: build() for name, _, build in specs}
     folder = cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
-    tag = hashlib.sha1((ca.__version__ + " ".join(FLAGS)).encode()).hexdigest()[:6]
+    tag = hashlib.sha1((ca.__version__ + _compiler_identity(cc) + " ".join(FLAGS)).encode()).hexdigest()[:6]
     paths = {name: folder / f"{name}_{digest[:16]}_{tag}.so" for name, digest, _ in specs}
     todo = [(build(), paths[name]) for name, _, build in specs if not paths[name].exists()]
     if todo:
@@ -68,6 +69,13 @@ def compile_functions(specs: list[tuple[str, str, Callable[[], ca.Function]]], p
             list(pool.map(lambda item: _compile(cc, *item), todo))
         say(f"compiled in {time.perf_counter() - t0:.0f} s")
     return {name: ca.external(name, str(path)) for name, path in paths.items()}
+
+
+@functools.lru_cache(maxsize=None)
+def _compiler_identity(cc: str) -> str:
+    """The first line of ``cc --version`` (a new compiler gets new libraries)."""
+    out = subprocess.run([cc, "--version"], capture_output=True, text=True)
+    return (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else cc
 
 
 def _compile(cc: str, f: ca.Function, path: Path) -> None:

@@ -147,3 +147,7 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     np.testing.assert_allclose(np.array(compiled["jac_g"](x, [])[1]), np.array(vm["jac_g"](x, [])[1]), atol=1e-13)
     _pendulum(True)._derivative_options()  # a second build loads the libraries
     assert "compiling" not in capsys.readouterr().err
+    monkeypatch.setattr("dmocc.compiled._compiler_identity", lambda cc: "another compiler 1.0")
+    _pendulum(True)._derivative_options()  # another compiler builds its own libraries
+    assert "compiling 2 derivative kernels" in capsys.readouterr().err
+    assert len(list((tmp_path / "kernels").glob("*.so"))) == 4

@@ -63,7 +63,7 @@ def test_assembled_derivatives_equal_casadi_on_the_inlined_graph():
         assert np.allclose(np.array(g_val).ravel(), np.array(prog._functions()[5](x, [])).ravel())
 
 
-@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+@pytest.mark.parametrize("solver", ["ipopt", pytest.param("sqp", marks=pytest.mark.slow)])  # SQP: 4 minutes
 def test_kept_calls_solve_like_the_inlined_program(solver):
     kept, inlined = _pendulum(True).solve(solver), _pendulum(False).solve(solver)
     assert kept.success and inlined.success
@@ -87,6 +87,7 @@ def test_sqp_gets_the_whole_hessian_and_the_objective_gradient():
     f_ref, grad_r = grad_ref(x, [])
     assert float(f_val) == pytest.approx(float(f_ref), rel=1e-12)
     np.testing.assert_allclose(np.array(grad), np.array(grad_r), atol=1e-12, rtol=1e-12)
+    prog.prepare("sqp")  # sqpmethod accepts them (it rejects IPOPT's jac_g)
 
 
 def test_arguments_must_be_affine():

@@ -287,7 +287,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="print the solver's iterations")
     p.set_defaults(func=_study)
 
-
     p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",
                        description="For each thumb model (base, variant_1..4, universal; urdf/thumb_*.urdf) and each "
                                    "RoM of thesis table 2.1, move the thumb through divisions^5 postures, compute the "

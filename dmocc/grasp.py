@@ -140,31 +140,11 @@ class GraspProblem:
                     pairs.append((self.joint_index(name), self.joint_index(dip)))
         return pairs
 
-    def _contact_rows(self, q, qo, rho, rho_o, o_obj):
-        """Contact constraints g_C (eq. 3.15 / 3.19) of all contacts."""
-        rows = []
-        for c in range(self.nc):
-            x, _, qb = self._digit(q, c, rho[c, :].T)
-            rows.append(x - self.obj.point(qo, rho_o[c, :].T))
-            if self.rows == 4:
-                o = o_obj[c, 0] * qo[3:6] + o_obj[c, 1] * qo[6:9] + o_obj[c, 2] * qo[9:12]
-                rows.append(ca.dot(qb[9:12], o))
-        return ca.vertcat(*rows)
+    def _contact_rows(self, q, qo, rho, rho_o, o_obj, held: bool = False):
+        """Contact constraints g_C (eq. 3.15 / 3.19) of all contacts.
 
-    def _shared_bodies(self) -> dict[int, int]:
-        """Contacts on a digit body that an earlier contact is on already: ``{c: first}``."""
-        first, shared = {}, {}
-        for c, spec in enumerate(self.scenario.contacts):
-            if spec.body in first:
-                shared[c] = first[spec.body]
-            else:
-                first[spec.body] = c
-        return shared
-
-    def _held_contact_rows(self, q, qo, rho, rho_o, o_obj):
-        """The contact constraints after the closure node, without their redundant rows.
-
-        Two contacts of one digit body with the object fix the distance of their points on
+        ``held=True`` gives the rows kept after the closure node, without redundant ones:
+        two contacts of one digit body with the object fix the distance of their points on
         both bodies, so once the closure rows hold at node ``k`` (eq. 3.9-3.11 for every
         contact), one of the second contact's three position rows follows from the other
         five at every later node, and its soft-contact row from the first contact's. Kept
@@ -172,8 +152,8 @@ class GraspProblem:
         shared body), which IPOPT can only regularise. So the second contact keeps its
         position error ``e`` along the object normal ``n`` and along ``n x d/|d|`` (``d`` from
         the first contact to it): two rows. The contact forces are unchanged (three
-        multipliers per contact in the DEL equations)."""
-        shared = self._shared_bodies()
+        multipliers per contact in the DEL equations, from the full rows)."""
+        shared = self._shared_bodies() if held else {}
         rows = []
         for c in range(self.nc):
             x, _, qb = self._digit(q, c, rho[c, :].T)
@@ -188,6 +168,16 @@ class GraspProblem:
                 o = o_obj[c, 0] * qo[3:6] + o_obj[c, 1] * qo[6:9] + o_obj[c, 2] * qo[9:12]
                 rows.append(ca.dot(qb[9:12], o))
         return ca.vertcat(*rows)
+
+    def _shared_bodies(self) -> dict[int, int]:
+        """Contacts on a digit body that an earlier contact is on already: ``{c: first}``."""
+        first, shared = {}, {}
+        for c, spec in enumerate(self.scenario.contacts):
+            if spec.body in first:
+                shared[c] = first[spec.body]
+            else:
+                first[spec.body] = c
+        return shared
 
     # ------------------------------------------------------------------ closure posture
     def _closure_posture(self) -> dict:
@@ -407,7 +397,7 @@ class GraspProblem:
             "final": ca.Function("hand_final", [th_p, th, tau_p, h, *contact],
                                  [F["final"](q_p, q, P, tau_p, h, *contact)]),
             "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
-                                   [self._held_contact_rows(q, qo, rho, rho_o, o_obj)]),
+                                   [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
             "clearance": ca.Function("hand_clearance", [th], [F["clearance"](q)]),
         }

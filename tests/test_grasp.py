@@ -181,8 +181,7 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
     qo = problem.q_obj_start + rigid_body_null_space(ca.DM(problem.q_obj_start)) @ xi
     rho, rho_o = ca.DM(c["rho"]), ca.DM(c["rho_obj"])
     full = problem._contact_rows(problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0))
-    held = problem._held_contact_rows(
-        problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0))
+    held = problem._contact_rows(problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0), held=True)
     at = dict(theta=c["theta"], xi=np.zeros(6))
     for rows in (full, held):
         f = ca.Function("f", [theta, xi], [rows, ca.jacobian(rows, ca.vertcat(theta, xi))])

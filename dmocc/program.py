@@ -30,11 +30,19 @@ and 1e-4).
 
 from __future__ import annotations
 
+import ctypes
+import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from dmocc.polish import project
+
+CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
+_CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 @dataclass
@@ -264,13 +272,20 @@ class MathematicalProgram:
     def _solver(self, solver: str, options: dict, verbose: bool):
         key = (solver, repr(sorted(options.items())), verbose)
         if key not in self._solvers:
+            _one_blas_thread()
             x, p, f, g, _, _ = self._functions()
             nlp = {"x": x, "p": p, "f": f, "g": g}
             if solver == "ipopt":
                 opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False,
-                        "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": 1e-9,
-                        "ipopt.acceptable_tol": 1e-6, "ipopt.acceptable_constr_viol_tol": 1e-9,
-                        "ipopt.acceptable_iter": 10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive",
+                        "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": CONSTR_VIOL_TOL,
+                        "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive",
+                        # stop once the objective has stalled at a near-KKT point (10 iterations,
+                        # errors below 1e-5, objective change below 1e-8): the constraints are then
+                        # polished by Newton projection (dmocc.polish), which IPOPT's steps along
+                        # flat objective valleys would take hundreds of iterations to do
+                        "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_constr_viol_tol": 1e-5,
+                        "ipopt.acceptable_dual_inf_tol": 1e-5, "ipopt.acceptable_compl_inf_tol": 1e-6,
+                        "ipopt.acceptable_obj_change_tol": 1e-8, "ipopt.acceptable_iter": 10,
                         # approximate minimum degree ordering for MUMPS: on the grasping OCP's banded KKT
                         # systems (lateral pinch J2, 60 iterations) IPOPT's linear solves took 2.4-3.0 s
                         # against 4.1-4.7 s with MUMPS' automatic choice (METIS: 2.6 s)
@@ -315,9 +330,32 @@ class MathematicalProgram:
         elapsed = time.perf_counter() - t0
         stats = s.stats()
         x = np.asarray(out["x"]).ravel()
-        return self.evaluate(x, p, solver=solver, success=bool(stats.get("success", False)),
-                             status=str(stats.get("return_status", "")), iterations=int(stats.get("iter_count", -1)),
-                             solve_time=elapsed, lam_g=np.asarray(out["lam_g"]).ravel())
+        status = str(stats.get("return_status", ""))
+        success = bool(stats.get("success", False))
+        if solver == "ipopt" and status in _CONVERGED:
+            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg)
+            opts = options or {}
+            tol = float(opts.get("constr_viol_tol", opts.get("ipopt.constr_viol_tol", CONSTR_VIOL_TOL)))
+            if polished.steps:
+                x = polished.x
+                status += f", polished in {polished.steps} Newton step{'s' * (polished.steps > 1)}"
+            success = polished.violation <= tol  # the polished point is within its bounds
+            if not success:
+                status += f"; feasibility polish left a violation of {polished.violation:.1e}"
+            elapsed = time.perf_counter() - t0
+        return self.evaluate(x, p, solver=solver, success=success, status=status,
+                             iterations=int(stats.get("iter_count", -1)), solve_time=elapsed,
+                             lam_g=np.asarray(out["lam_g"]).ravel())
+
+    def _jac_g(self) -> ca.Function:
+        """``(x, p) -> (g, dg/dx)``: the assembled Jacobian of kept calls, else CasADi's."""
+        if "jac_g" not in self._solvers:
+            fn = self._derivative_options().get("jac_g")
+            if fn is None:
+                x, p, _, g, _, _ = self._functions()
+                fn = ca.Function("jac_g", [x, p], [g, ca.jacobian(g, x)])
+            self._solvers["jac_g"] = fn
+        return self._solvers["jac_g"]
 
     def evaluate(self, x: np.ndarray, p: np.ndarray | None = None, *, solver: str = "", success: bool = True,
                  status: str = "evaluated", iterations: int = 0, solve_time: float = 0.0,
@@ -375,6 +413,20 @@ class MathematicalProgram:
             if b.name in values:
                 x[b.offset:b.offset + b.size] = _broadcast(values[b.name], b.sym.shape, b.size)
         return x
+
+
+def _one_blas_thread() -> None:
+    """Set CasADi's bundled OpenBLAS (MUMPS' BLAS) to one thread, unless the user set
+    ``OPENBLAS_NUM_THREADS``. The KKT systems of the grasping OCP (about 1500 rows) gain
+    little from a second thread on a quiet machine (lateral pinch J4, 202 iterations: 4.3 s
+    on one thread, 4.7 s on two), and lose 3x when the other core is busy (tip pinch J3,
+    78 iterations beside ``yes > /dev/null``: 1.6 s against 4.9 s), as in a study run two at
+    a time; one thread also makes IPOPT's path repeatable."""
+    if "OPENBLAS_NUM_THREADS" in os.environ:
+        return
+    lib = Path(ca.__file__).parent / "libcasadi-tp-openblas.so.0"
+    if lib.exists():
+        ctypes.CDLL(str(lib)).openblas_set_num_threads(1)
 
 
 def _fn_name(name: str) -> str:

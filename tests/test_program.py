@@ -68,3 +68,18 @@ def test_bad_use_is_reported():
         prog.solve()
     with pytest.raises(ValueError, match="solver must be"):
         MathematicalProgram().solve(solver="snopt")
+
+
+def test_the_solvers_run_casadis_blas_on_one_thread():
+    import ctypes
+    import os
+    from pathlib import Path
+
+    lib = Path(ca.__file__).parent / "libcasadi-tp-openblas.so.0"
+    if "OPENBLAS_NUM_THREADS" in os.environ or not lib.exists():
+        pytest.skip("the user chose the BLAS threads, or CasADi has no bundled OpenBLAS here")
+    blas = ctypes.CDLL(str(lib))
+    blas.openblas_set_num_threads(2)
+    prog, _, _ = _projection_program()
+    prog.prepare("ipopt")
+    assert blas.openblas_get_num_threads() == 1

@@ -1,0 +1,73 @@
+"""Feasibility polish: Newton projection of a near-optimal point onto the constraints.
+
+On the grasping OCP the objectives J1-J4 are flat in many directions (J2 leaves the
+forearm torques free, eq. 4.48; J4 depends on the closure posture only, eq. 4.50). Once
+IPOPT has converged the objective and the multipliers, its steps keep sliding along
+those flat valleys by 1e-4 to 1e-2, and the curvature of the DEL equations turns each
+such step into a constraint violation of 1e-8 to 1e-5: the iterate stays optimal but
+does not meet ``constr_viol_tol`` for hundreds of iterations (lateral pinch J4: the
+objective final to eight digits at iteration 200 of 830).
+
+``project`` takes such a point and applies Gauss-Newton steps of least Euclidean norm,
+
+    min |dx|^2  s.t.  J_W dx = b_W - g_W(x),
+
+over the working set W: the equality rows, and the inequality rows within ``margin`` of a
+bound or beyond it (held at that bound), with the variables at their bounds fixed. From a
+violation of 1e-5 it converges quadratically (two steps to 1e-12 on the lateral pinch); the
+step is of the size of the violation, so the objective and the stationarity of the point
+change by that order only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+@dataclass(frozen=True)
+class Polish:
+    """The outcome of :func:`project`: the point, its largest violation, the steps taken."""
+
+    x: np.ndarray
+    violation: float
+    steps: int
+
+
+def project(x: np.ndarray, p: np.ndarray, jac_g: ca.Function, lbx: np.ndarray, ubx: np.ndarray,
+            lbg: np.ndarray, ubg: np.ndarray, tol: float = 1e-11, max_steps: int = 6,
+            margin: float = 1e-8) -> Polish:
+    """Newton projection of ``x`` onto ``lbg <= g(x) <= ubg``, ``lbx <= x <= ubx``.
+
+    ``jac_g(x, p)`` returns ``(g, dg/dx)`` (the form IPOPT takes). Stops when the largest
+    violation is below ``tol`` or after ``max_steps`` steps."""
+    x = np.clip(np.asarray(x, float), lbx, ubx)
+    best = None
+    for step in range(max_steps + 1):
+        g, J = jac_g(x, p)
+        g = np.asarray(g).ravel()
+        viol = max(float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0)), 0.0)
+        if not np.all(np.isfinite(g)):
+            viol = np.inf
+        if best is None or viol < best.violation:
+            best = Polish(x.copy(), viol, step)
+        if viol <= tol or not np.isfinite(viol):
+            break
+        low, high = g < lbg + margin, g > ubg - margin
+        rows = low | high
+        residual = (np.where(low, lbg, ubg) - g)[rows]
+        free = (x > lbx) & (x < ubx)
+        A = sp.csc_matrix(J.sparse())[rows][:, free]
+        m, n = A.shape
+        kkt = sp.bmat([[sp.eye(n), A.T], [A, -1e-12 * sp.eye(m)]], format="csc")
+        dx = spla.spsolve(kkt, np.concatenate([np.zeros(n), residual]))[:n]
+        if not np.all(np.isfinite(dx)):
+            break
+        x = x.copy()
+        x[free] += dx
+        x = np.clip(x, lbx, ubx)
+    return best

@@ -177,7 +177,9 @@ def _unit(v) -> np.ndarray:
 
 
 def _fmt(v) -> str:
-    return " ".join(f"{float(x):.12g}" for x in v)
+    """Coordinates to 12 digits, with round-off below 1e-12 (m, rad) written as 0, so that
+    the file does not change with the numpy/BLAS build that computed it."""
+    return " ".join(f"{float(x) if abs(x) >= 1e-12 else 0.0:.12g}" for x in v)
 
 
 def _rotation_taking_z_to(direction: np.ndarray) -> np.ndarray:

@@ -8,26 +8,26 @@
       <inertia ixx="0.000146569196" ixy="0" ixz="0" iyy="0.000265450089" iyz="0" izz="0.000147821312"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0423" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0423" rpy="0 0 0"/>
       <geometry><box size="0.085 0.028 0.0846"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0423" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0423" rpy="0 0 0"/>
       <geometry><box size="0.085 0.028 0.0846"/></geometry>
     </collision>
   </link>
   <link name="thumb_metacarpal">
     <inertial>
-      <origin xyz="-6.85707190759e-19 4.01739335179e-18 0.01793144" rpy="0 0 0"/>
+      <origin xyz="0 0 0.01793144" rpy="0 0 0"/>
       <mass value="0.0197314726"/>
       <inertia ixx="4.25822829e-06" ixy="0" ixz="0" iyy="4.25822829e-06" iyz="0" izz="1.19375409e-06"/>
     </inertial>
     <visual>
-      <origin xyz="-6.85707190759e-19 4.01739335179e-18 0.01793144" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01793144" rpy="0 0 0"/>
       <geometry><cylinder radius="0.011" length="0.047188"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-6.85707190759e-19 4.01739335179e-18 0.01793144" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01793144" rpy="0 0 0"/>
       <geometry><cylinder radius="0.011" length="0.047188"/></geometry>
     </collision>
   </link>
@@ -40,11 +40,11 @@
       <inertia ixx="1.97542867e-06" ixy="0" ixz="0" iyy="1.97542867e-06" iyz="0" izz="7.73897919e-07"/>
     </inertial>
     <visual>
-      <origin xyz="-0.000633486173666 0.000363490311226 0.0214023110423" rpy="0 -0 0"/>
+      <origin xyz="-0.000633486173666 0.000363490311226 0.0214023110423" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0105" length="0.036848"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-0.000633486173666 0.000363490311226 0.0214023110423" rpy="0 -0 0"/>
+      <origin xyz="-0.000633486173666 0.000363490311226 0.0214023110423" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0105" length="0.036848"/></geometry>
     </collision>
   </link>
@@ -52,16 +52,16 @@
   </link>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="-1.33430300837e-18 -1.047904086e-17 0.0185368" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0185368" rpy="0 0 0"/>
       <mass value="0.00926413136"/>
       <inertia ixx="8.90188542e-07" ixy="0" ixz="0" iyy="8.90188542e-07" iyz="0" izz="4.18043928e-07"/>
     </inertial>
     <visual>
-      <origin xyz="-1.33430300837e-18 -1.047904086e-17 0.0185368" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0185368" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.029704"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-1.33430300837e-18 -1.047904086e-17 0.0185368" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0185368" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.029704"/></geometry>
     </collision>
   </link>
@@ -71,40 +71,40 @@
     <parent link="palm"/>
     <child link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <origin xyz="0.01666 -0.012 0.013724" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
-    <axis xyz="0.998622828889 -0.0524637553141 5.74076214116e-19"/>
+    <axis xyz="0.998622828889 -0.0524637553141 0"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <child link="thumb_metacarpal"/>
-    <origin xyz="-1.74134081289e-05 -0.000331456007718 0.00474004174516" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="3.81189013391e-18 0.99756405026 0.0697564737441"/>
+    <origin xyz="-1.74134081289e-05 -0.000331456007718 0.00474004174516" rpy="0 0 0"/>
+    <axis xyz="0 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
     <child link="thumb_proximal_thumb_mcp_flexion_link"/>
-    <origin xyz="-2.40829553593e-18 8.75618127501e-18 0.03680664" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="0.939692620786 -1.48558913724e-17 -0.342020143326"/>
+    <origin xyz="0 0 0.03680664" rpy="0 0 0"/>
+    <axis xyz="0.939692620786 0 -0.342020143326"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
     <child link="thumb_proximal"/>
-    <origin xyz="0.000633486173666 -0.000363490311226 0.00174048895768" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <origin xyz="0.000633486173666 -0.000363490311226 0.00174048895768" rpy="0 0 0"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
     <child link="thumb_distal"/>
-    <origin xyz="-0.000633486173666 0.000363490311226 0.0361415110423" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="0.992546151641 9.57951204797e-18 0.121869343405"/>
+    <origin xyz="-0.000633486173666 0.000363490311226 0.0361415110423" rpy="0 0 0"/>
+    <axis xyz="0.992546151641 0 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
     <child link="thumb_tip"/>
-    <origin xyz="1.36029378917e-19 -2.29296215629e-18 0.0333888" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <origin xyz="0 0 0.0333888" rpy="0 0 0"/>
   </joint>
 </robot>

@@ -10,11 +10,11 @@
       <inertia ixx="0.0072937046" ixy="0" ixz="0" iyy="0.0072937046" iyz="0" izz="0.000700081343"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.135" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.135" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.27"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.135" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.135" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.27"/></geometry>
     </collision>
   </link>
@@ -27,11 +27,11 @@
       <inertia ixx="0.000146569196" ixy="0" ixz="0" iyy="0.000265450089" iyz="0" izz="0.000147821312"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0423" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0423" rpy="0 0 0"/>
       <geometry><box size="0.085 0.028 0.0846"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0423" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0423" rpy="0 0 0"/>
       <geometry><box size="0.085 0.028 0.0846"/></geometry>
     </collision>
   </link>
@@ -39,16 +39,16 @@
   </link>
   <link name="thumb_metacarpal">
     <inertial>
-      <origin xyz="-7.98064084051e-19 -7.3629876707e-19 0.01793144" rpy="0 0 0"/>
+      <origin xyz="0 0 0.01793144" rpy="0 0 0"/>
       <mass value="0.0197314726"/>
       <inertia ixx="4.25822829e-06" ixy="0" ixz="0" iyy="4.25822829e-06" iyz="0" izz="1.19375409e-06"/>
     </inertial>
     <visual>
-      <origin xyz="-7.98064084051e-19 -7.3629876707e-19 0.01793144" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01793144" rpy="0 0 0"/>
       <geometry><cylinder radius="0.011" length="0.047188"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-7.98064084051e-19 -7.3629876707e-19 0.01793144" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01793144" rpy="0 0 0"/>
       <geometry><cylinder radius="0.011" length="0.047188"/></geometry>
     </collision>
   </link>
@@ -61,11 +61,11 @@
       <inertia ixx="1.97542867e-06" ixy="0" ixz="0" iyy="1.97542867e-06" iyz="0" izz="7.73897919e-07"/>
     </inertial>
     <visual>
-      <origin xyz="-0.000353797140977 0.000353116932479 0.0213226714975" rpy="0 -0 0"/>
+      <origin xyz="-0.000353797140977 0.000353116932479 0.0213226714975" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0105" length="0.036848"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-0.000353797140977 0.000353116932479 0.0213226714975" rpy="0 -0 0"/>
+      <origin xyz="-0.000353797140977 0.000353116932479 0.0213226714975" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0105" length="0.036848"/></geometry>
     </collision>
   </link>
@@ -73,16 +73,16 @@
   </link>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="-1.00904235663e-18 -7.07000041808e-20 0.0185368" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0185368" rpy="0 0 0"/>
       <mass value="0.00926413136"/>
       <inertia ixx="8.90188542e-07" ixy="0" ixz="0" iyy="8.90188542e-07" iyz="0" izz="4.18043928e-07"/>
     </inertial>
     <visual>
-      <origin xyz="-1.00904235663e-18 -7.07000041808e-20 0.0185368" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0185368" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.029704"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-1.00904235663e-18 -7.07000041808e-20 0.0185368" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0185368" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.029704"/></geometry>
     </collision>
   </link>
@@ -95,11 +95,11 @@
       <inertia ixx="2.86380408e-06" ixy="0" ixz="0" iyy="2.86380408e-06" iyz="0" izz="6.48232673e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.02303" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.02303" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.04606"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.02303" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.02303" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.04606"/></geometry>
     </collision>
   </link>
@@ -110,11 +110,11 @@
       <inertia ixx="5.25520404e-07" ixy="0" ixz="0" iyy="5.25520404e-07" iyz="0" izz="2.42483478e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.013442" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.013442" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0085" length="0.026884"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.013442" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.013442" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0085" length="0.026884"/></geometry>
     </collision>
   </link>
@@ -125,11 +125,11 @@
       <inertia ixx="1.4808552e-07" ixy="0" ixz="0" iyy="1.4808552e-07" iyz="0" izz="9.96981729e-08"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.009118" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.009118" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0075" length="0.018236"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.009118" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.009118" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0075" length="0.018236"/></geometry>
     </collision>
   </link>
@@ -140,28 +140,28 @@
   <joint name="forearm_flexion" type="revolute">
     <parent link="world"/>
     <child link="forearm_forearm_flexion_link"/>
-    <origin xyz="0 0 0" rpy="1.57079632679 -0 1.57079632679"/>
+    <origin xyz="0 0 0" rpy="1.57079632679 0 1.57079632679"/>
     <axis xyz="1 0 0"/>
     <limit lower="-1.57079633" upper="1.57079633" effort="50" velocity="10"/>
   </joint>
   <joint name="forearm_pronation" type="revolute">
     <parent link="forearm_forearm_flexion_link"/>
     <child link="forearm"/>
-    <origin xyz="0 0 0" rpy="0 -0 0"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-1.3962634" upper="1.3962634" effort="50" velocity="10"/>
   </joint>
   <joint name="wrist_flexion" type="revolute">
     <parent link="forearm"/>
     <child link="palm_wrist_flexion_link"/>
-    <origin xyz="0 0 0.27" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.27" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="0.785398163" effort="50" velocity="10"/>
   </joint>
   <joint name="wrist_deviation" type="revolute">
     <parent link="palm_wrist_flexion_link"/>
     <child link="palm"/>
-    <origin xyz="0 0 0" rpy="0 -0 0"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.174532925" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
@@ -169,73 +169,73 @@
     <parent link="palm"/>
     <child link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <origin xyz="0.01666 -0.012 0.013724" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
-    <axis xyz="0.979120131961 -0.203282481264 8.2610492818e-18"/>
+    <axis xyz="0.979120131961 -0.203282481264 0"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <child link="thumb_metacarpal"/>
-    <origin xyz="-0.000154073034401 -0.000742100395647 0.0106125300871" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="3.81189013391e-18 0.99756405026 0.0697564737441"/>
+    <origin xyz="-0.000154073034401 -0.000742100395647 0.0106125300871" rpy="0 0 0"/>
+    <axis xyz="0 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
     <child link="thumb_proximal_thumb_mcp_flexion_link"/>
-    <origin xyz="-2.40829553593e-18 5.28673432306e-18 0.03680664" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="0.981627183448 8.48936074491e-18 -0.190808995377"/>
+    <origin xyz="0 0 0.03680664" rpy="0 0 0"/>
+    <axis xyz="0.981627183448 0 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
     <child link="thumb_proximal"/>
-    <origin xyz="0.000353797140977 -0.000353116932479 0.00182012850245" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <origin xyz="0.000353797140977 -0.000353116932479 0.00182012850245" rpy="0 0 0"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
     <child link="thumb_distal"/>
-    <origin xyz="-0.000353797140977 0.000353116932479 0.0360618714975" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="0.992546151641 9.57951204797e-18 0.121869343405"/>
+    <origin xyz="-0.000353797140977 0.000353116932479 0.0360618714975" rpy="0 0 0"/>
+    <axis xyz="0.992546151641 0 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
     <child link="thumb_tip"/>
-    <origin xyz="3.52869813414e-19 4.64593174762e-18 0.0333888" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <origin xyz="0 0 0.0333888" rpy="0 0 0"/>
   </joint>
   <joint name="index_mcp_flexion" type="revolute">
     <parent link="palm"/>
     <child link="index_proximal_index_mcp_flexion_link"/>
-    <origin xyz="0.021335 0 0.084036" rpy="0 -0 0"/>
+    <origin xyz="0.021335 0 0.084036" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
   </joint>
   <joint name="index_mcp_abduction" type="revolute">
     <parent link="index_proximal_index_mcp_flexion_link"/>
     <child link="index_proximal"/>
-    <origin xyz="0 0 0" rpy="0 -0 0"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="index_pip" type="revolute">
     <parent link="index_proximal"/>
     <child link="index_middle"/>
-    <origin xyz="0 0 0.04606" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.04606" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
   </joint>
   <joint name="index_dip" type="revolute">
     <parent link="index_middle"/>
     <child link="index_distal"/>
-    <origin xyz="0 0 0.026884" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.026884" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
   </joint>
   <joint name="index_tip_joint" type="fixed">
     <parent link="index_distal"/>
     <child link="index_tip"/>
-    <origin xyz="0 0 0.018236" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.018236" rpy="0 0 0"/>
   </joint>
 </robot>

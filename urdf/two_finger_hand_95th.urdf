@@ -10,11 +10,11 @@
       <inertia ixx="0.0072937046" ixy="0" ixz="0" iyy="0.0072937046" iyz="0" izz="0.000700081343"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.135" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.135" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.27"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.135" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.135" rpy="0 0 0"/>
       <geometry><cylinder radius="0.035" length="0.27"/></geometry>
     </collision>
   </link>
@@ -27,11 +27,11 @@
       <inertia ixx="0.000203683114" ixy="0" ixz="0" iyy="0.00037763992" iyz="0" izz="0.000208474142"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0460125" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0460125" rpy="0 0 0"/>
       <geometry><box size="0.0932 0.028 0.092025"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0460125" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0460125" rpy="0 0 0"/>
       <geometry><box size="0.0932 0.028 0.092025"/></geometry>
     </collision>
   </link>
@@ -39,16 +39,16 @@
   </link>
   <link name="thumb_metacarpal">
     <inertial>
-      <origin xyz="-3.5685166274e-18 5.74540930785e-19 0.01950521" rpy="0 0 0"/>
+      <origin xyz="0 0 0.01950521" rpy="0 0 0"/>
       <mass value="0.0214632242"/>
       <inertia ixx="5.36172369e-06" ixy="0" ixz="0" iyy="5.36172369e-06" iyz="0" izz="1.29852506e-06"/>
     </inertial>
     <visual>
-      <origin xyz="-3.5685166274e-18 5.74540930785e-19 0.01950521" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01950521" rpy="0 0 0"/>
       <geometry><cylinder radius="0.011" length="0.0513295"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-3.5685166274e-18 5.74540930785e-19 0.01950521" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01950521" rpy="0 0 0"/>
       <geometry><cylinder radius="0.011" length="0.0513295"/></geometry>
     </collision>
   </link>
@@ -61,11 +61,11 @@
       <inertia ixx="2.46541436e-06" ixy="0" ixz="0" iyy="2.46541436e-06" iyz="0" izz="8.41819811e-07"/>
     </inertial>
     <visual>
-      <origin xyz="-0.000384848485796 0.000384108578149 0.0231940761769" rpy="0 -0 0"/>
+      <origin xyz="-0.000384848485796 0.000384108578149 0.0231940761769" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0105" length="0.040082"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-0.000384848485796 0.000384108578149 0.0231940761769" rpy="0 -0 0"/>
+      <origin xyz="-0.000384848485796 0.000384108578149 0.0231940761769" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0105" length="0.040082"/></geometry>
     </collision>
   </link>
@@ -73,16 +73,16 @@
   </link>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="-1.05814716734e-18 -9.33593321014e-18 0.0201637" rpy="0 0 0"/>
+      <origin xyz="0 0 0.0201637" rpy="0 0 0"/>
       <mass value="0.0100772067"/>
       <inertia ixx="1.10408457e-06" ixy="0" ixz="0" iyy="1.10408457e-06" iyz="0" izz="4.54733953e-07"/>
     </inertial>
     <visual>
-      <origin xyz="-1.05814716734e-18 -9.33593321014e-18 0.0201637" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0201637" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.032311"/></geometry>
     </visual>
     <collision>
-      <origin xyz="-1.05814716734e-18 -9.33593321014e-18 0.0201637" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.0201637" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.032311"/></geometry>
     </collision>
   </link>
@@ -95,11 +95,11 @@
       <inertia ixx="3.6213504e-06" ixy="0" ixz="0" iyy="3.6213504e-06" iyz="0" izz="7.05125434e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.02505125" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.02505125" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.0501025"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.02505125" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.02505125" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0095" length="0.0501025"/></geometry>
     </collision>
   </link>
@@ -110,11 +110,11 @@
       <inertia ixx="6.52222636e-07" ixy="0" ixz="0" iyy="6.52222636e-07" iyz="0" izz="2.63765272e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.01462175" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01462175" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0085" length="0.0292435"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.01462175" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.01462175" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0085" length="0.0292435"/></geometry>
     </collision>
   </link>
@@ -125,11 +125,11 @@
       <inertia ixx="1.80662535e-07" ixy="0" ixz="0" iyy="1.80662535e-07" iyz="0" izz="1.08448278e-07"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.00991825" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.00991825" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0075" length="0.0198365"/></geometry>
     </visual>
     <collision>
-      <origin xyz="0 0 0.00991825" rpy="0 -0 0"/>
+      <origin xyz="0 0 0.00991825" rpy="0 0 0"/>
       <geometry><cylinder radius="0.0075" length="0.0198365"/></geometry>
     </collision>
   </link>
@@ -140,28 +140,28 @@
   <joint name="forearm_flexion" type="revolute">
     <parent link="world"/>
     <child link="forearm_forearm_flexion_link"/>
-    <origin xyz="0 0 0" rpy="1.57079632679 -0 1.57079632679"/>
+    <origin xyz="0 0 0" rpy="1.57079632679 0 1.57079632679"/>
     <axis xyz="1 0 0"/>
     <limit lower="-1.57079633" upper="1.57079633" effort="50" velocity="10"/>
   </joint>
   <joint name="forearm_pronation" type="revolute">
     <parent link="forearm_forearm_flexion_link"/>
     <child link="forearm"/>
-    <origin xyz="0 0 0" rpy="0 -0 0"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-1.3962634" upper="1.3962634" effort="50" velocity="10"/>
   </joint>
   <joint name="wrist_flexion" type="revolute">
     <parent link="forearm"/>
     <child link="palm_wrist_flexion_link"/>
-    <origin xyz="0 0 0.27" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.27" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="0.785398163" effort="50" velocity="10"/>
   </joint>
   <joint name="wrist_deviation" type="revolute">
     <parent link="palm_wrist_flexion_link"/>
     <child link="palm"/>
-    <origin xyz="0 0 0" rpy="0 -0 0"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.174532925" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
@@ -169,73 +169,73 @@
     <parent link="palm"/>
     <child link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <origin xyz="0.0182672 -0.012 0.0149285" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
-    <axis xyz="0.979120131961 -0.203282481264 8.2610492818e-18"/>
+    <axis xyz="0.979120131961 -0.203282481264 0"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
     <child link="thumb_metacarpal"/>
-    <origin xyz="-0.000167595401782 -0.000807231547392 0.0115439489511" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="3.81189013391e-18 0.99756405026 0.0697564737441"/>
+    <origin xyz="-0.000167595401782 -0.000807231547392 0.0115439489511" rpy="0 0 0"/>
+    <axis xyz="0 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
     <child link="thumb_proximal_thumb_mcp_flexion_link"/>
-    <origin xyz="-3.6264161947e-18 -1.3558959192e-18 0.04003701" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="0.981627183448 8.48936074491e-18 -0.190808995377"/>
+    <origin xyz="0 0 0.04003701" rpy="0 0 0"/>
+    <axis xyz="0.981627183448 0 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
     <child link="thumb_proximal"/>
-    <origin xyz="0.000384848485796 -0.000384108578149 0.00197987382314" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <origin xyz="0.000384848485796 -0.000384108578149 0.00197987382314" rpy="0 0 0"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
     <child link="thumb_distal"/>
-    <origin xyz="-0.000384848485796 0.000384108578149 0.0392268761769" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
-    <axis xyz="0.992546151641 9.57951204797e-18 0.121869343405"/>
+    <origin xyz="-0.000384848485796 0.000384108578149 0.0392268761769" rpy="0 0 0"/>
+    <axis xyz="0.992546151641 0 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
     <child link="thumb_tip"/>
-    <origin xyz="-3.37342713806e-19 -4.82678456011e-18 0.0363192" rpy="-2.7654723875e-17 8.97165714659e-19 -1.22098688393e-18"/>
+    <origin xyz="0 0 0.0363192" rpy="0 0 0"/>
   </joint>
   <joint name="index_mcp_flexion" type="revolute">
     <parent link="palm"/>
     <child link="index_proximal_index_mcp_flexion_link"/>
-    <origin xyz="0.0233932 0 0.0914115" rpy="0 -0 0"/>
+    <origin xyz="0.0233932 0 0.0914115" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
   </joint>
   <joint name="index_mcp_abduction" type="revolute">
     <parent link="index_proximal_index_mcp_flexion_link"/>
     <child link="index_proximal"/>
-    <origin xyz="0 0 0" rpy="0 -0 0"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
   </joint>
   <joint name="index_pip" type="revolute">
     <parent link="index_proximal"/>
     <child link="index_middle"/>
-    <origin xyz="0 0 0.0501025" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.0501025" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
   </joint>
   <joint name="index_dip" type="revolute">
     <parent link="index_middle"/>
     <child link="index_distal"/>
-    <origin xyz="0 0 0.0292435" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.0292435" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
   </joint>
   <joint name="index_tip_joint" type="fixed">
     <parent link="index_distal"/>
     <child link="index_tip"/>
-    <origin xyz="0 0 0.0198365" rpy="0 -0 0"/>
+    <origin xyz="0 0 0.0198365" rpy="0 0 0"/>
   </joint>
 </robot>

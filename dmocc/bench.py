@@ -228,7 +228,12 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
         entry["total_s"] = time.perf_counter() - t0
         report["scenarios"][name] = entry
     report["total_s"] = time.perf_counter() - t_all
-    print(f"  all scenarios: {report['total_s']:.1f} s (including problem and solver construction)")
+    medians = [e["median_s"] for entry in report["scenarios"].values() for e in entry["ipopt"].values()]
+    report["solves_under_5_s"] = sum(t < 5.0 for t in medians)
+    report["sum_of_solve_times_s"] = float(sum(medians))
+    print(f"  all scenarios: {report['total_s']:.1f} s (including problem and solver construction); "
+          f"{report['solves_under_5_s']} of {len(medians)} solves under 5 s; "
+          f"solve times sum to {report['sum_of_solve_times_s']:.1f} s")
     _write_report(out_dir, "grasp", report)
     return report
 

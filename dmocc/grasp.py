@@ -64,6 +64,23 @@ OBJECTIVE_NAMES = {
 }
 
 
+# IPOPT settings by start, measured on the four chapter 5 studies (docs/chapter5_report.md).
+# From a kinematic guess (J0, feasibility): the monotone barrier from mu = 1e-2; the adaptive
+# rule failed one J0 of four (tip_pinch_soft, Restoration_Failed) and took 1228 iterations for
+# the four against 578. From a solution (J1-J4 warm-started from J0): the adaptive rule, with
+# the start pushed at most 1e-6 into its bounds (IPOPT's default 1e-2 throws a feasible start
+# 8e-2 off its constraints) and mu from 1e-3. Should the first attempt fail, the solve is
+# repeated once from the same start with the other settings.
+_FROM_GUESS = {"mu_strategy": "monotone", "mu_init": 1e-2}
+_FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
+_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3}
+_FIRST_MAX_ITER = 1500
+
+
+def _describe(options: dict) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in options.items()) or "default settings"
+
+
 def _hand_source(scenario: Scenario) -> str:
     if scenario.hand in BUNDLED or scenario.hand.startswith("allegro"):
         return scenario.hand
@@ -682,10 +699,28 @@ class GraspProblem:
             if w[i] != 0:
                 w[i] /= max(at_guess[name], 1e-12)
         self.program.set_parameter(self.weights, w)
-        key = (solver, verbose)
-        if key not in self.solver_build_time:
-            self.solver_build_time[key] = self.program.prepare(solver, options, verbose)
-        result = self.program.solve(solver=solver, options=options, initial_guess=x0, verbose=verbose)
+        attempts = [dict(options or {})]
+        if solver == "ipopt":
+            first, second = (_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None else (_FROM_SOLUTION, {})
+            user = dict(options or {})
+            attempts = [{**first, "max_iter": _FIRST_MAX_ITER, **user}]
+            if "max_iter" not in user:  # a cap the user asked for is a cap: no second attempt
+                attempts.append({**second, **user})
+        iterations, seconds, statuses = 0, 0.0, []
+        for opts in attempts:
+            key = (solver, repr(sorted(opts.items())), verbose)
+            if key not in self.solver_build_time:
+                self.solver_build_time[key] = self.program.prepare(solver, opts, verbose)
+            result = self.program.solve(solver=solver, options=opts, initial_guess=x0, verbose=verbose)
+            iterations, seconds = iterations + result.iterations, seconds + result.solve_time
+            statuses.append(result.status)
+            if result.success:
+                break
+            if verbose and opts is not attempts[-1]:
+                print(f"{objective}: {result.status} after {result.iterations} iterations; "
+                      f"retrying from the same start with IPOPT's {_describe(attempts[-1])}", flush=True)
+        result.iterations, result.solve_time = iterations, seconds
+        result.status = "; retried: ".join(statuses)
         return GraspSolution.from_result(self, objective, result)
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:

@@ -39,35 +39,47 @@ class Polish:
 
 
 def project(x: np.ndarray, p: np.ndarray, jac_g: ca.Function, lbx: np.ndarray, ubx: np.ndarray,
-            lbg: np.ndarray, ubg: np.ndarray, tol: float = 1e-11, max_steps: int = 6,
+            lbg: np.ndarray, ubg: np.ndarray, tol: float = 1e-11, max_steps: int = 12,
             margin: float = 1e-8) -> Polish:
-    """Newton projection of ``x`` onto ``lbg <= g(x) <= ubg``, ``lbx <= x <= ubx``.
+    """Newton projection of ``x`` onto ``lbg <= g(x) <= ubg``, ``lbx <= x <= ubx`` (each
+    step is clipped into the bounds; the violation counts both).
 
-    ``jac_g(x, p)`` returns ``(g, dg/dx)`` (the form IPOPT takes). Stops when the largest
-    violation is below ``tol`` or after ``max_steps`` steps."""
-    x = np.clip(np.asarray(x, float), lbx, ubx)
-    best = None
-    for step in range(max_steps + 1):
+    ``jac_g(x, p)`` returns ``(g, dg/dx)`` (the form IPOPT takes). A step is kept only if it
+    lowers the largest violation; otherwise it is damped, Levenberg-Marquardt fashion
+    (``dx = J_W^T (J_W J_W^T + eps I)^-1 r`` with ``eps`` raised 100x), which keeps nearly
+    dependent active rows from throwing the point off. Stops when the largest violation is
+    below ``tol`` or after ``max_steps`` Jacobian evaluations; returns the best point."""
+
+    def evaluate(x):
         g, J = jac_g(x, p)
         g = np.asarray(g).ravel()
-        viol = max(float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0)), 0.0)
-        if not np.all(np.isfinite(g)):
-            viol = np.inf
-        if best is None or viol < best.violation:
-            best = Polish(x.copy(), viol, step)
-        if viol <= tol or not np.isfinite(viol):
-            break
+        viol = max(float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0)),
+                   float(np.max(np.maximum(lbx - x, x - ubx), initial=0.0)))
+        return g, J, viol if np.all(np.isfinite(g)) else np.inf
+
+    raw = np.asarray(x, float)
+    best = Polish(raw, evaluate(raw)[2], 0)  # IPOPT's point, whose bounds are relaxed by 1e-8
+    x = np.clip(raw, lbx, ubx)
+    g, J, viol = evaluate(x)
+    eps, steps = 1e-12, 0
+    while min(viol, best.violation) > tol and np.isfinite(viol) and steps < max_steps:
+        if viol < best.violation:
+            best = Polish(x, viol, steps)
         low, high = g < lbg + margin, g > ubg - margin
         rows = low | high
         residual = (np.where(low, lbg, ubg) - g)[rows]
-        free = (x > lbx) & (x < ubx)
+        free = (x > lbx) & (x < ubx)  # the variables at a bound stay there
         A = sp.csc_matrix(J.sparse())[rows][:, free]
         m, n = A.shape
-        kkt = sp.bmat([[sp.eye(n), A.T], [A, -1e-12 * sp.eye(m)]], format="csc")
+        kkt = sp.bmat([[sp.eye(n), A.T], [A, -eps * sp.eye(m)]], format="csc")
         dx = spla.spsolve(kkt, np.concatenate([np.zeros(n), residual]))[:n]
-        if not np.all(np.isfinite(dx)):
-            break
-        x = x.copy()
-        x[free] += dx
-        x = np.clip(x, lbx, ubx)
-    return best
+        steps += 1
+        trial = x.copy()
+        trial[free] += np.where(np.isfinite(dx), dx, 0.0)
+        trial = np.clip(trial, lbx, ubx)
+        g_t, J_t, viol_t = evaluate(trial)
+        if viol_t < viol:
+            x, g, J, viol, eps = trial, g_t, J_t, viol_t, max(eps / 10, 1e-12)
+        else:
+            eps *= 100
+    return Polish(x, viol, steps) if viol < best.violation else best

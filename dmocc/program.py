@@ -25,7 +25,10 @@ Solvers: ``"ipopt"`` (bundled with CasADi, MUMPS) and ``"sqp"`` (CasADi's
 ``sqpmethod`` with ProxQP, the open counterpart of fmincon's SQP). IPOPT stops
 when the constraints hold to 1e-9 (absolute, the units of each constraint) and
 the scaled optimality error is below 1e-6 (the thesis used fmincon with 1e-8
-and 1e-4).
+and 1e-4), or earlier, once the objective has stalled at a point whose errors are
+below 1e-5; either way the point is then polished onto the constraints by Newton
+projection (:mod:`dmocc.polish`), and the solve succeeds only if every constraint
+and bound holds to 1e-9.
 """
 
 from __future__ import annotations
@@ -333,13 +336,13 @@ class MathematicalProgram:
         status = str(stats.get("return_status", ""))
         success = bool(stats.get("success", False))
         if solver == "ipopt" and status in _CONVERGED:
-            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg)
             opts = options or {}
             tol = float(opts.get("constr_viol_tol", opts.get("ipopt.constr_viol_tol", CONSTR_VIOL_TOL)))
+            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg, tol=tol)
             if polished.steps:
                 x = polished.x
                 status += f", polished in {polished.steps} Newton step{'s' * (polished.steps > 1)}"
-            success = polished.violation <= tol  # the polished point is within its bounds
+            success = polished.violation <= tol  # constraints and bounds
             if not success:
                 status += f"; feasibility polish left a violation of {polished.violation:.1e}"
             elapsed = time.perf_counter() - t0

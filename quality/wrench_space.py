@@ -36,7 +36,7 @@ force_closure (force_closure_of for any set of wrenches)
 optimal_contact_forces
     the QP ``min |f|^2`` over the linearised cones such that the contact wrenches
     balance a given external wrench.
-LP and QP are solved with ProxQP (proxsuite, dense backend).
+The force-closure LP is solved with HiGHS (scipy), the QP with ProxQP (proxsuite, dense backend).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import proxsuite
+from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
 _MODELS = ("pwof", "hard", "soft")
@@ -242,23 +243,24 @@ def force_closure(points, normals, centre, model: str = "hard", mu: float = 0.7,
 def force_closure_of(wrenches: np.ndarray, tol: float = 1e-7) -> bool:
     """Whether the columns of ``wrenches`` (d x k) positively span R^d.
 
-    LP (ProxQP): ``max t`` over ``a in R^k`` with ``W a = 0``, ``sum a = 1``, ``a_i >= t``,
-    ``t <= 1``; positive span iff ``rank W = d`` and ``t > tol / k``."""
+    LP (HiGHS, ``scipy.optimize.linprog``): ``max t`` over ``a in R^k`` with ``W a = 0``,
+    ``sum a = 1``, ``a_i >= t``, ``t <= 1``; positive span iff ``rank W = d`` and
+    ``t > tol / k``."""
     w = _finite_matrix(wrenches)
     d, k = w.shape
     if np.linalg.matrix_rank(w, tol=1e-10) < d:
         return False
-    n = k + 1  # (a, t)
-    g = np.zeros(n)
-    g[-1] = -1.0
-    A = np.vstack([np.hstack([w, np.zeros((d, 1))]), np.concatenate([np.ones(k), [0.0]])[None, :]])
-    b = np.concatenate([np.zeros(d), [1.0]])
-    C = np.vstack([np.hstack([np.eye(k), -np.ones((k, 1))]), np.eye(n)[-1:]])
-    lo = np.concatenate([np.zeros(k), [-1.0]])
-    up = np.concatenate([np.full(k, 1e20), [1.0]])
-    res = _proxqp(np.zeros((n, n)), g, A, b, C, lo, up)
-    if res.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-        raise RuntimeError(f"force-closure LP not solved by ProxQP: {res.info.status}")
+    cost = np.zeros(k + 1)  # (a, t)
+    cost[-1] = -1.0
+    a_eq = np.vstack([np.hstack([w, np.zeros((d, 1))]), np.concatenate([np.ones(k), [0.0]])[None, :]])
+    b_eq = np.concatenate([np.zeros(d), [1.0]])
+    a_ub = np.hstack([-np.eye(k), np.ones((k, 1))])  # t - a_i <= 0
+    res = linprog(cost, A_ub=a_ub, b_ub=np.zeros(k), A_eq=a_eq, b_eq=b_eq,
+                  bounds=[(None, None)] * k + [(-1.0, 1.0)], method="highs")
+    if res.status == 2:  # no a in null(W) sums to 1, so none is positive: no positive span
+        return False
+    if res.status != 0:
+        raise RuntimeError(f"force-closure LP not solved by HiGHS: {res.message}")
     return bool(res.x[-1] > tol / k)
 
 

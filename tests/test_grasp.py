@@ -192,3 +192,26 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
             assert (jac.shape[0], rank) == (3 * problem.nc, 3 * problem.nc - shared)
         else:
             assert (jac.shape[0], rank) == (3 * problem.nc - shared,) * 2
+
+
+def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinch, monkeypatch):
+    """GraspProblem.solve: J0 from the kinematic guess first with the monotone barrier, capped
+    at 1500 iterations; on failure once more with the adaptive rule, and the result counts
+    both attempts. A cap the user sets is not retried."""
+    problem, _ = tip_pinch
+    real, calls = problem.program.solve, []
+
+    def two_iterations(solver="ipopt", options=None, initial_guess=None, verbose=False):
+        calls.append(dict(options))
+        result = real(solver=solver, options={**options, "max_iter": 2}, initial_guess=initial_guess)
+        result.success = len(calls) > 1  # the first attempt "fails"
+        return result
+
+    monkeypatch.setattr(problem.program, "solve", two_iterations)
+    sol = problem.solve("J0")
+    assert [c.get("mu_strategy") for c in calls] == ["monotone", "adaptive"]
+    assert calls[0]["max_iter"] == 1500 and "max_iter" not in calls[1]
+    assert sol.success and sol.iterations == 4 and "; retried: " in sol.status
+    calls.clear()
+    assert not problem.solve("J0", options={"max_iter": 7}).success
+    assert len(calls) == 1 and calls[0]["max_iter"] == 7

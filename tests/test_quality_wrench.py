@@ -273,3 +273,12 @@ def test_wrench_space_rejects_bad_input(kwargs, match):
         ferrari_canny(centre=np.zeros(3), **kwargs)
     with pytest.raises(ValueError, match=match):
         force_closure(centre=np.zeros(3), **kwargs)
+
+
+def test_force_closure_lp_without_a_null_vector_summing_to_one_is_not_closure():
+    """W = [1 1 0; 0 0 1] has full rank and only null vectors summing to 0: the LP is
+    infeasible, and indeed (1, 0), (1, 0), (0, 1) do not positively span the plane."""
+    from quality.wrench_space import force_closure_of
+
+    assert not force_closure_of(np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
+    assert force_closure_of(np.array([[1.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0]]))

@@ -124,6 +124,9 @@ def _from_dict(raw: dict, source: str) -> Scenario:
     friction = float(_require(raw, "friction", source))
     if friction < 0:
         raise ValueError(f"scenario {source}: friction must be >= 0")
+    if model == "soft" and float(raw.get("torsional_friction", 0.0)) <= 0:
+        raise ValueError(f"scenario {source}: soft contacts need torsional_friction > 0 (m: the largest "
+                         f"moment about the normal per newton of normal force)")
     return Scenario(
         name=raw.get("name", Path(source).stem),
         description=raw.get("description", ""),

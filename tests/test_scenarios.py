@@ -45,6 +45,11 @@ def test_scenario_errors_name_the_key(tmp_path):
         load(bad)
     with pytest.raises(FileNotFoundError, match="bundled scenarios"):
         load("no_such_grasp")
+    soft = tmp_path / "soft.toml"
+    text = open(load("tip_pinch_soft").source).read()
+    soft.write_text("\n".join(line for line in text.splitlines() if not line.startswith("torsional_friction")))
+    with pytest.raises(ValueError, match="torsional_friction > 0"):
+        load(soft)
 
 
 @pytest.mark.slow

@@ -273,8 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"], help="NLP solver (default ipopt)")
     p.add_argument("--quiet", action="store_true", help="do not print the solver's iterations")
     p.add_argument("--max-iter", type=int, metavar="N",
-                   help="stop the solver after N iterations (default: IPOPT 3000, SQP 500); a solve stopped "
-                        "there counts as failed")
+                   help="stop the solver after N iterations, in one attempt; a solve stopped there counts as "
+                        "failed (default: IPOPT 1500, then once more from the same start with its other "
+                        "settings up to 3000; SQP 500)")
     p.set_defaults(func=_solve)
 
     p = sub.add_parser("study", help="solve J0..J4 for a scenario and write the thesis' tables and figures",

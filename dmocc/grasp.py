@@ -683,7 +683,13 @@ class GraspProblem:
     def solve(self, objective: str = "J0", initial_guess=None, solver: str = "ipopt",
               options: dict | None = None, verbose: bool = False):
         """Solve for ``objective`` (J0-J4 or a weight vector over J0..J4) from the default
-        initial guess or a previous :class:`GraspSolution`."""
+        initial guess or a previous :class:`GraspSolution`.
+
+        With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
+        a first attempt that fails within 1500 iterations is repeated once from the same start
+        with the other settings; the solution's iterations and time count both, its status
+        names both. ``options`` go on top of these; a ``max_iter`` among them means a single
+        attempt."""
         from dmocc.solution import GraspSolution
 
         w = _objective_weights(objective)

@@ -338,7 +338,9 @@ class MathematicalProgram:
         if solver == "ipopt" and status in _CONVERGED:
             opts = options or {}
             tol = float(opts.get("constr_viol_tol", opts.get("ipopt.constr_viol_tol", CONSTR_VIOL_TOL)))
-            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg, tol=tol)
+            # polished to 1e-11 where Newton steps get there (re-simulations of the optimal torques
+            # amplify the residuals left), accepted at ``tol``
+            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg, tol=min(tol, 1e-11))
             if polished.steps:
                 x = polished.x
                 status += f", polished in {polished.steps} Newton step{'s' * (polished.steps > 1)}"

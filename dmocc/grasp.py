@@ -67,14 +67,17 @@ OBJECTIVE_NAMES = {
 # IPOPT settings by start, measured on the four chapter 5 studies (docs/chapter5_report.md).
 # From a kinematic guess (J0, feasibility): the monotone barrier from mu = 1e-2; the adaptive
 # rule failed one J0 of four (tip_pinch_soft, Restoration_Failed) and took 1228 iterations for
-# the four against 578. From a solution (J1-J4 warm-started from J0): the adaptive rule, with
-# the start pushed at most 1e-6 into its bounds (IPOPT's default 1e-2 throws a feasible start
-# 8e-2 off its constraints) and mu from 1e-3. Should the first attempt fail, the solve is
-# repeated once from the same start with the other settings.
+# the four against 578 (in a later run the monotone one crawled on the soft J0 for 1500
+# iterations, and the adaptive retry solved it in 52). From a solution (J1-J4 warm-started
+# from J0): the adaptive rule, with the start pushed at most 1e-6 into its bounds (IPOPT's
+# default 1e-2 throws a feasible start 8e-2 off its constraints) and mu from 1e-3. Should the
+# first attempt fail, the solve is repeated once from the same start with the other settings.
 _FROM_GUESS = {"mu_strategy": "monotone", "mu_init": 1e-2}
 _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
 _FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3}
-_FIRST_MAX_ITER = 1500
+# iterations of the first attempt: the monotone J0 solves that succeeded took 54-224 iterations
+# (12 studies), the warm-started ones up to 1238; beyond that IPOPT was crawling
+_FIRST_MAX_ITER = {"guess": 600, "solution": 1500}
 
 
 def _describe(options: dict) -> str:
@@ -686,8 +689,8 @@ class GraspProblem:
         initial guess or a previous :class:`GraspSolution`.
 
         With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
-        a first attempt that fails within 1500 iterations is repeated once from the same start
-        with the other settings; the solution's iterations and time count both, its status
+        a first attempt that fails within 600 (from the guess) or 1500 (from a solution)
+        iterations is repeated once from the same start with the other settings; the solution's iterations and time count both, its status
         names both. ``options`` go on top of these; a ``max_iter`` among them means a single
         attempt."""
         from dmocc.solution import GraspSolution
@@ -710,9 +713,10 @@ class GraspProblem:
         self.program.set_parameter(self.weights, w)
         attempts = [dict(options or {})]
         if solver == "ipopt":
-            first, second = (_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None else (_FROM_SOLUTION, {})
+            start = "guess" if initial_guess is None else "solution"
+            first, second = (_FROM_GUESS, _FROM_GUESS_RETRY) if start == "guess" else (_FROM_SOLUTION, {})
             user = dict(options or {})
-            attempts = [{**first, "max_iter": _FIRST_MAX_ITER, **user}]
+            attempts = [{**first, "max_iter": _FIRST_MAX_ITER[start], **user}]
             if "max_iter" not in user:  # a cap the user asked for is a cap: no second attempt
                 attempts.append({**second, **user})
         iterations, seconds, statuses = 0, 0.0, []

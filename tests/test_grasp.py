@@ -196,7 +196,7 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
 
 def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinch, monkeypatch):
     """GraspProblem.solve: J0 from the kinematic guess first with the monotone barrier, capped
-    at 1500 iterations; on failure once more with the adaptive rule, and the result counts
+    at 600 iterations; on failure once more with the adaptive rule, and the result counts
     both attempts. A cap the user sets is not retried."""
     problem, _ = tip_pinch
     real, calls = problem.program.solve, []
@@ -210,7 +210,7 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     monkeypatch.setattr(problem.program, "solve", two_iterations)
     sol = problem.solve("J0")
     assert [c.get("mu_strategy") for c in calls] == ["monotone", "adaptive"]
-    assert calls[0]["max_iter"] == 1500 and "max_iter" not in calls[1]
+    assert calls[0]["max_iter"] == 600 and "max_iter" not in calls[1]
     assert sol.success and sol.iterations == 4 and "; retried: " in sol.status
     calls.clear()
     assert not problem.solve("J0", options={"max_iter": 7}).success

@@ -365,9 +365,9 @@ class GraspProblem:
             # small margin keeps the forces off the apex, where the constraint gradient vanishes.
             cone.append(mu**2 * fnc**2 - ft2 - _CONE_EPS**2)
             if self.rows == 4:  # torsional friction (eq. 3.20 as rebuilt): |m_n| <= gamma (-f_n)
-                # in N^2 like the cone, f_n^2 - (m_n / gamma)^2 >= EPS^2: written as gamma^2 f_n^2 - m_n^2
-                # its gradient was gamma^2 = 4e-6 times the cone's, and Newton steps could not close
-                # a 1e-9 violation of it near the apex (tip_pinch_soft J3)
+                # in N^2 like the cone: f_n^2 - (m_n / gamma)^2 >= EPS^2. Written as gamma^2 f_n^2 -
+                # m_n^2, its gradient was gamma^2 = 4e-6 times the cone's, and Newton steps could not
+                # close a 1e-9 violation of it near the apex (tip_pinch_soft J3)
                 gamma = self.scenario.torsional_friction
                 tors.append(fnc**2 - (lc[3] / gamma) ** 2 - _CONE_EPS**2)
         f["forces"] = ca.Function("forces", [qo, lam, rho_o],
@@ -690,8 +690,8 @@ class GraspProblem:
 
         With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
         a first attempt that fails within 600 (from the guess) or 1500 (from a solution)
-        iterations is repeated once from the same start with the other settings; the solution's iterations and time count both, its status
-        names both. ``options`` go on top of these; a ``max_iter`` among them means a single
+        iterations is repeated once from the same start with the other settings; the
+        solution's iterations and time count both, its status names both. ``options`` go on top of these; a ``max_iter`` among them means a single
         attempt."""
         from dmocc.solution import GraspSolution
 

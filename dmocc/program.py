@@ -426,7 +426,8 @@ def _one_blas_thread() -> None:
     little from a second thread on a quiet machine (lateral pinch J4, 202 iterations: 4.3 s
     on one thread, 4.7 s on two), and lose 3x when the other core is busy (tip pinch J3,
     78 iterations beside ``yes > /dev/null``: 1.6 s against 4.9 s), as in a study run two at
-    a time; one thread also makes IPOPT's path repeatable."""
+    a time. On one thread, two runs of the four chapter 5 studies repeated every iteration
+    count."""
     if "OPENBLAS_NUM_THREADS" in os.environ:
         return
     lib = Path(ca.__file__).parent / "libcasadi-tp-openblas.so.0"

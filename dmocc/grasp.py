@@ -691,8 +691,8 @@ class GraspProblem:
         With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
         a first attempt that fails within 600 (from the guess) or 1500 (from a solution)
         iterations is repeated once from the same start with the other settings; the
-        solution's iterations and time count both, its status names both. ``options`` go on top of these; a ``max_iter`` among them means a single
-        attempt."""
+        solution's iterations and time count both, its status names both. ``options`` go on
+        top of these; a ``max_iter`` among them means a single attempt."""
         from dmocc.solution import GraspSolution
 
         w = _objective_weights(objective)

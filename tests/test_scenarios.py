@@ -64,9 +64,7 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     cross = tables["objectives"]
     for i in ("J1", "J2", "J3", "J4"):
         assert cross[i][i] < cross[i]["J0"], (i, cross[i])
-    # the contact forces drop by more than an order of magnitude: how far depends on how hard the
-    # feasible X0 happens to squeeze (soft tip pinch 24x, the others 1e3-8e5x; thesis 4.1-4e7x)
-    assert cross["J3"]["J3"] < 0.1 * cross["J3"]["J0"]
+    assert cross["J3"]["J3"] < 1e-2 * cross["J3"]["J0"]  # contact forces drop by orders of magnitude
     assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0
     from dmocc.solution import GraspSolution
 

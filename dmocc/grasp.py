@@ -779,6 +779,24 @@ class GraspProblem:
                    for theta in solution.variables["theta"][:self.nk]]
         return max(0.0, -min(deepest))
 
+    def normal_force_bound(self) -> float:
+        """The least J3 (eq. 4.49) that any solution can have: a lower bound from the object's
+        discrete momentum balance and the friction cones, whatever the trajectory and the
+        phase durations.
+
+        Summed over the manipulation nodes ``k..N``, the object's DEL equations telescope
+        (it is at rest at ``k`` and at ``N``) to ``sum_n c_n F_n = -m g N_m``, where ``F_n``
+        is the total contact force on the object at node ``n`` and ``c_n`` the impulse weights
+        (1/2 at ``k`` and ``N``, 1 between). Each contact force in its cone is at most
+        ``sqrt(1 + mu^2) |f_n|`` long, so ``sum_c f_nc^2 >= |F_n|^2 / (n_c (1 + mu^2))``, and by
+        Cauchy-Schwarz ``sum_n |F_n|^2 >= (m g N_m)^2 / sum_n c_n^2`` with ``sum_n c_n^2 =
+        N_m - 1/2``. Hence ``J3 >= (m g N_m)^2 / (2 n_c (1 + mu^2) (N_m - 1/2))``: the normal
+        forces of the lightest possible lift, all contacts on their cones and the weight shared
+        evenly over contacts and nodes."""
+        weight = self.obj.mass * float(np.linalg.norm(self.model.gravity))
+        mu = self.scenario.friction
+        return (weight * self.nm) ** 2 / (2.0 * self.nc * (1.0 + mu**2) * (self.nm - 0.5))
+
     def problem_size(self) -> dict:
         """Variables, equality and inequality constraints (as in thesis table 5.1)."""
         lbg = np.concatenate(self.program._lbg)

@@ -74,7 +74,7 @@ _WHY = (
 )
 
 
-def _thesis_comparison(name: str, cross, durations, quality, objs) -> list[str]:
+def _thesis_comparison(name: str, cross, durations, quality, objs, j3_bound: float) -> list[str]:
     import tomllib
 
     path = Path(__file__).parent / "data" / "thesis_chapter5.toml"
@@ -100,7 +100,11 @@ def _thesis_comparison(name: str, cross, durations, quality, objs) -> list[str]:
     longer = durations["J2"][0] + durations["J2"][1] > durations["J0"][0] + durations["J0"][1]
     md += ["", "In kind:", "",
            f"- each objective is lowest at its own solution (J_ii < J_i0): here {ours_own}, thesis {thesis_own};",
-           f"- J3 lowers the normal forces by a factor {j3_ours:.3g} here, {j3_thesis:.3g} in the thesis;",
+           f"- J3 lowers the normal forces by a factor {j3_ours:.3g} here, {j3_thesis:.3g} in the thesis; "
+           f"J3(X3) = {cross['J3']['J3']:.3g} N^2 is {cross['J3']['J3'] / j3_bound:.3g} times the least that any "
+           f"lift of this object allows ({j3_bound:.3g} N^2: its weight shared evenly over contacts and nodes, "
+           f"every force on its cone; `GraspProblem.normal_force_bound`): no solution lowers J3(X0) by more "
+           f"than {cross['J3']['J0'] / j3_bound:.3g} times;",
            f"- J2 lowers the torque changes ({cross['J2']['J0']:.3g} -> {cross['J2']['J2']:.3g}) and "
            f"{'lengthens' if longer else 'does not lengthen'} the motion "
            f"(T_k + T_m = {sum(durations['J0']):.3f} s -> {sum(durations['J2']):.3f} s).",
@@ -152,7 +156,7 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
         s = status[j]
         md.append(f"| X{j[1]} | {s['success']} | {s['status']} | {s['iterations']} | {s['solve_time']:.2f} | "
                   f"{s['max_violation']:.1e} |")
-    md += _thesis_comparison(sc.name, cross, durations, quality, objs)
+    md += _thesis_comparison(sc.name, cross, durations, quality, objs, problem.normal_force_bound())
     (out / "study.md").write_text("\n".join(md) + "\n")
     with open(out / "objectives.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -170,4 +174,5 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
         for qname in QUALITY_ROWS:
             w.writerow([qname] + [repr(quality[j].get(qname)) for j in objs])
     return {"scenario": sc.name, "objectives": cross, "durations": durations, "quality": quality, "status": status,
-            "problem_size": problem.problem_size(), "build_time": problem.build_time}
+            "problem_size": problem.problem_size(), "build_time": problem.build_time,
+            "j3_bound": problem.normal_force_bound()}

@@ -51,6 +51,22 @@ def test_solution_is_physical(tip_pinch):
     assert lift >= problem.scenario.task["lift"] - 1e-9
 
 
+def test_contact_impulse_carries_the_object_and_j3_respects_its_bound(tip_pinch):
+    """Rest to rest, the contact impulse on the object equals the gravity impulse it must
+    balance, m g T_m upwards (trapezoidal weights, half at closure and at the end); the
+    normal forces then cannot be lighter than ``normal_force_bound`` allows."""
+    problem, sol = tip_pinch
+    d, nm = sol.derived, problem.nm
+    c = np.ones(nm + 1)
+    c[[0, -1]] = 0.5
+    impulse = np.einsum("n,nci->i", c, d["contact_force"]) * sol.durations[1] / nm
+    weight = problem.obj.mass * problem.model.gravity
+    np.testing.assert_allclose(impulse, -weight * sol.durations[1], atol=1e-9)
+    bound = problem.normal_force_bound()
+    assert 0.5 * np.sum(d["normal_force"] ** 2) == pytest.approx(sol.objectives["J3"], rel=1e-9)
+    assert bound <= sol.objectives["J3"]
+
+
 def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
     """Re-simulating the optimal reaching torques with dmocc.simulate, one step at a time from
     the optimal state (the first step from rest), gives the next optimal joint angles. The

@@ -66,18 +66,25 @@ OBJECTIVE_NAMES = {
 
 # IPOPT settings by start, measured on the four chapter 5 studies (docs/chapter5_report.md).
 # From a kinematic guess (J0, feasibility): the monotone barrier from mu = 1e-2; the adaptive
-# rule failed one J0 of four (tip_pinch_soft, Restoration_Failed) and took 1228 iterations for
-# the four against 578 (in a later run the monotone one crawled on the soft J0 for 1500
-# iterations, and the adaptive retry solved it in 52). From a solution (J1-J4 warm-started
-# from J0): the adaptive rule, with the start pushed at most 1e-6 into its bounds (IPOPT's
-# default 1e-2 throws a feasible start 8e-2 off its constraints) and mu from 1e-3. Should the
-# first attempt fail, the solve is repeated once from the same start with the other settings.
+# rule, its retry, solved the soft tip pinch's J0 in 52 iterations where the monotone one
+# crawled past 600. As the first attempt the adaptive rule took 339 iterations for the four
+# J0s against 937, but its tip pinch X0 sits near the duration bounds (0.962 s of 1 s), and
+# J2 from there stopped at 0.957 s instead of lengthening the motion. From a solution (J1-J4
+# warm-started from J0): the adaptive rule, with the start pushed at most 1e-6 into its
+# bounds (IPOPT's default 1e-2 throws a feasible start 8e-2 off its constraints) and mu from
+# 1e-3; the retry is the monotone barrier from mu = 1e-4. As the first attempt that one
+# solved all 16 warm starts (at most 795 iterations) but took 90 s for the 16 against 134 s,
+# and 6 of them over 5 s against 3; as the retry it solves the lateral pinch's J4 in 373
+# iterations, where the adaptive rule crawls past 3000 (and IPOPT's default settings, the
+# retry before, took 2788). The four studies' 20 solves: 96 s, 3610 iterations (with IPOPT's
+# defaults as the retry from a solution and a first cap of 1500 there: 167 s, 6925).
 _FROM_GUESS = {"mu_strategy": "monotone", "mu_init": 1e-2}
 _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
 _FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3}
-# iterations of the first attempt: the monotone J0 solves that succeeded took 54-224 iterations
-# (12 studies), the warm-started ones up to 1238; beyond that IPOPT was crawling
-_FIRST_MAX_ITER = {"guess": 600, "solution": 1500}
+_FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 1e-4}
+# iterations of the first attempt: the monotone J0 solves that succeeded took 54-224 (16
+# studies), the warm-started ones at most 423 (lateral J2); beyond that IPOPT was crawling
+_FIRST_MAX_ITER = {"guess": 600, "solution": 600}
 
 
 def _describe(options: dict) -> str:
@@ -689,8 +696,8 @@ class GraspProblem:
         initial guess or a previous :class:`GraspSolution`.
 
         With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
-        a first attempt that fails within 600 (from the guess) or 1500 (from a solution)
-        iterations is repeated once from the same start with the other settings; the
+        a first attempt that fails within 600 iterations is repeated once from the same start
+        with the start's other settings (``_FROM_GUESS_RETRY``, ``_FROM_SOLUTION_RETRY``); the
         solution's iterations and time count both, its status names both. ``options`` go on
         top of these; a ``max_iter`` among them means a single attempt."""
         from dmocc.solution import GraspSolution
@@ -714,7 +721,8 @@ class GraspProblem:
         attempts = [dict(options or {})]
         if solver == "ipopt":
             start = "guess" if initial_guess is None else "solution"
-            first, second = (_FROM_GUESS, _FROM_GUESS_RETRY) if start == "guess" else (_FROM_SOLUTION, {})
+            first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if start == "guess"
+                             else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
             user = dict(options or {})
             attempts = [{**first, "max_iter": _FIRST_MAX_ITER[start], **user}]
             if "max_iter" not in user:  # a cap the user asked for is a cap: no second attempt

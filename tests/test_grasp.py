@@ -63,7 +63,8 @@ def test_contact_impulse_carries_the_object_and_j3_respects_its_bound(tip_pinch)
     weight = problem.obj.mass * problem.model.gravity
     np.testing.assert_allclose(impulse, -weight * sol.durations[1], atol=1e-9)
     bound = problem.normal_force_bound()
-    assert 0.5 * np.sum(d["normal_force"] ** 2) == pytest.approx(sol.objectives["J3"], rel=1e-9)
+    # J3 normalises the object normal, which is a unit vector to the solver's 1e-9 only
+    assert 0.5 * np.sum(d["normal_force"] ** 2) == pytest.approx(sol.objectives["J3"], rel=1e-7)
     assert bound <= sol.objectives["J3"]
 
 
@@ -213,8 +214,9 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
 def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinch, monkeypatch):
     """GraspProblem.solve: J0 from the kinematic guess first with the monotone barrier, capped
     at 600 iterations; on failure once more with the adaptive rule, and the result counts
-    both attempts. A cap the user sets is not retried."""
-    problem, _ = tip_pinch
+    both attempts. From a solution: first the adaptive rule, then the monotone barrier
+    from mu = 1e-4. A cap the user sets is not retried."""
+    problem, sol0 = tip_pinch
     real, calls = problem.program.solve, []
 
     def two_iterations(solver="ipopt", options=None, initial_guess=None, verbose=False):
@@ -228,6 +230,11 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     assert [c.get("mu_strategy") for c in calls] == ["monotone", "adaptive"]
     assert calls[0]["max_iter"] == 600 and "max_iter" not in calls[1]
     assert sol.success and sol.iterations == 4 and "; retried: " in sol.status
+    calls.clear()
+    sol = problem.solve("J3", initial_guess=sol0)
+    assert [(c.get("mu_strategy"), c["mu_init"]) for c in calls] == [(None, 1e-3), ("monotone", 1e-4)]
+    assert calls[0]["max_iter"] == 600 and calls[1]["bound_push"] == 1e-6 and "max_iter" not in calls[1]
+    assert sol.iterations == 4 and "; retried: " in sol.status
     calls.clear()
     assert not problem.solve("J0", options={"max_iter": 7}).success
     assert len(calls) == 1 and calls[0]["max_iter"] == 7

@@ -65,24 +65,22 @@ OBJECTIVE_NAMES = {
 
 
 # IPOPT settings by start, measured on the four chapter 5 studies (docs/chapter5_report.md).
-# From a kinematic guess (J0, feasibility): the monotone barrier from mu = 1e-2; the adaptive
-# rule, its retry, solved the soft tip pinch's J0 in 52 iterations where the monotone one
-# crawled past 600. As the first attempt the adaptive rule took 339 iterations for the four
-# J0s against 937, but its tip pinch X0 sits near the duration bounds (0.962 s of 1 s), and
-# J2 from there stopped at 0.957 s instead of lengthening the motion. From a solution (J1-J4
-# warm-started from J0): the adaptive rule, with the start pushed at most 1e-6 into its
-# bounds (IPOPT's default 1e-2 throws a feasible start 8e-2 off its constraints) and mu from
-# 1e-3; the retry is the monotone barrier from mu = 1e-4. As the first attempt that one
-# solved all 16 warm starts (at most 795 iterations) but took 90 s for the 16 against 134 s,
-# and 6 of them over 5 s against 3; as the retry it solves the lateral pinch's J4 in 373
-# iterations, where the adaptive rule crawls past 3000 (and IPOPT's default settings, the
-# retry before, took 2788). The four studies' 20 solves: 96 s, 3610 iterations (with IPOPT's
-# defaults as the retry from a solution and a first cap of 1500 there: 167 s, 6925).
+# From a kinematic guess (J0, feasibility): the monotone barrier from mu = 1e-2 (44-105
+# iterations on the four J0s); the adaptive rule is the retry (before the node-0 coupling row
+# went, it solved the soft tip pinch's J0 in 52 iterations where the monotone one crawled past
+# 600; as the first attempt its tip pinch X0 sat near the duration bounds, 0.962 s of 1 s, and
+# J2 from there did not lengthen the motion). From a solution (J1-J4 warm-started from J0):
+# the adaptive rule, with the start pushed at most 1e-6 into its bounds (IPOPT's default 1e-2
+# throws a feasible start 8e-2 off its constraints) and mu from 1e-3; the retry is the
+# monotone barrier from mu = 1e-4. As the first attempt that one solved all 16 warm starts (at
+# most 795 iterations) but took 90 s for the 16 against 134 s, and 6 of them over 5 s against
+# 3; as the retry it solves the lateral pinch's J4 in 512 iterations, where the adaptive rule
+# crawls past 3000 (and IPOPT's default settings, the retry before, took 2788).
 _FROM_GUESS = {"mu_strategy": "monotone", "mu_init": 1e-2}
 _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
 _FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3}
 _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 1e-4}
-# iterations of the first attempt: the monotone J0 solves that succeeded took 54-224 (16
+# iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
 # studies), the warm-started ones at most 423 (lateral J2); beyond that IPOPT was crawling
 _FIRST_MAX_ITER = {"guess": 600, "solution": 600}
 
@@ -544,7 +542,10 @@ class GraspProblem:
         for n in range(1, k):
             add_call(E["gap"], 0.0, np.inf, args=(th(n), rho), group="gap", label=f"node {n}")
             add_call(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance", label=f"node {n}")
-        for n in range(0, k):
+        # from node 1: node 0 is the prescribed start posture (coupled by _start_posture), and a
+        # row on fixed variables only is a zero row of the Jacobian IPOPT sees, which makes its
+        # KKT matrices singular (tip_pinch_soft J0: the smallest singular value, 1.6e-13)
+        for n in range(1, k):
             for pip, dip in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - 2.0 / 3.0 * theta[n, pip], group="finger coupling",
                                     label=f"node {n}")

@@ -1,5 +1,6 @@
 """The grasping OCP on the tip pinch (issue 4 acceptance, the parts that run in the default suite)."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -209,6 +210,26 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
             assert (jac.shape[0], rank) == (3 * problem.nc, 3 * problem.nc - shared)
         else:
             assert (jac.shape[0], rank) == (3 * problem.nc - shared,) * 2
+
+
+@pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft"])
+def test_every_constraint_row_acts_on_a_free_variable(name, tip_pinch):
+    """IPOPT removes the variables fixed by their bounds (the start posture): a row on those
+    alone would be a zero row of its Jacobian and make every KKT matrix singular (a finger
+    coupling row at node 0 did: the smallest singular value of the soft tip pinch's active
+    Jacobian was 1.6e-13). Checked on the Jacobian's values at a solution and at the guess."""
+    problem = tip_pinch[0] if name == "tip_pinch_hard" else load(name).problem()
+    prog = problem.program
+    free = prog._vec(prog._vars, "lb") < prog._vec(prog._vars, "ub")
+    starts = [prog.pack(problem.default_initial_guess())]
+    if name == "tip_pinch_hard":
+        starts.append(prog.pack(tip_pinch[1].variables))
+    for x in starts:
+        _, jac = prog._jac_g()(x, prog.parameter_values())
+        jac = np.abs(np.asarray(ca.DM(jac)))[:, free]
+        labels = [f"{c.group} {c.label}" for c in prog._constraints for _ in range(c.size)]
+        empty = [labels[i] for i in np.where(jac.max(axis=1) == 0)[0]]
+        assert not empty, empty
 
 
 def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinch, monkeypatch):

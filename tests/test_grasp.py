@@ -212,7 +212,7 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
             assert (jac.shape[0], rank) == (3 * problem.nc - shared,) * 2
 
 
-@pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft"])
+@pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"])
 def test_every_constraint_row_acts_on_a_free_variable(name, tip_pinch):
     """IPOPT removes the variables fixed by their bounds (the start posture): a row on those
     alone would be a zero row of its Jacobian and make every KKT matrix singular (a finger

@@ -82,7 +82,7 @@ _FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3}
 _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 1e-4}
 # iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
 # studies), the warm-started ones at most 423 (lateral J2); beyond that IPOPT was crawling
-_FIRST_MAX_ITER = {"guess": 600, "solution": 600}
+_FIRST_MAX_ITER = 600
 
 
 def _describe(options: dict) -> str:
@@ -697,10 +697,11 @@ class GraspProblem:
         initial guess or a previous :class:`GraspSolution`.
 
         With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
-        a first attempt that fails within 600 iterations is repeated once from the same start
-        with the start's other settings (``_FROM_GUESS_RETRY``, ``_FROM_SOLUTION_RETRY``); the
-        solution's iterations and time count both, its status names both. ``options`` go on
-        top of these; a ``max_iter`` among them means a single attempt."""
+        a first attempt that fails within ``_FIRST_MAX_ITER`` (600) iterations is repeated once
+        from the same start with the start's other settings (``_FROM_GUESS_RETRY``,
+        ``_FROM_SOLUTION_RETRY``); the solution's iterations and time count both, its status
+        names both. ``options`` go on top of these; a ``max_iter`` among them means a single
+        attempt."""
         from dmocc.solution import GraspSolution
 
         w = _objective_weights(objective)
@@ -721,11 +722,10 @@ class GraspProblem:
         self.program.set_parameter(self.weights, w)
         attempts = [dict(options or {})]
         if solver == "ipopt":
-            start = "guess" if initial_guess is None else "solution"
-            first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if start == "guess"
+            first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
                              else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
             user = dict(options or {})
-            attempts = [{**first, "max_iter": _FIRST_MAX_ITER[start], **user}]
+            attempts = [{**first, "max_iter": _FIRST_MAX_ITER, **user}]
             if "max_iter" not in user:  # a cap the user asked for is a cap: no second attempt
                 attempts.append({**second, **user})
         iterations, seconds, statuses = 0, 0.0, []

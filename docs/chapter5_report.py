@@ -14,8 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-SCENARIOS = ("tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch")
-OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
+from dmocc.grasp import OBJECTIVES
+
+SCENARIOS = ("tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch")  # the thesis' order
 
 HEADER = """# Chapter 5 studies: measured results
 

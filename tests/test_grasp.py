@@ -217,7 +217,8 @@ def test_every_constraint_row_acts_on_a_free_variable(name, tip_pinch):
     """IPOPT removes the variables fixed by their bounds (the start posture): a row on those
     alone would be a zero row of its Jacobian and make every KKT matrix singular (a finger
     coupling row at node 0 did: the smallest singular value of the soft tip pinch's active
-    Jacobian was 1.6e-13). Checked on the Jacobian's values at a solution and at the guess."""
+    Jacobian was 1.6e-13). Checked on the Jacobian's values at each scenario's guess and at
+    the hard tip pinch's J0 solution."""
     problem = tip_pinch[0] if name == "tip_pinch_hard" else load(name).problem()
     prog = problem.program
     free = prog._vec(prog._vars, "lb") < prog._vec(prog._vars, "ub")

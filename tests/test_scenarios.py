@@ -64,11 +64,12 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     cross = tables["objectives"]
     for i in ("J1", "J2", "J3", "J4"):
         assert cross[i][i] < cross[i]["J0"], (i, cross[i])
-    # J3 lowers the contact forces by two orders of magnitude, or as far as physics lets it:
-    # to within 1.5x of the least J3 of any lift of the object (GraspProblem.normal_force_bound).
-    # An X0 that squeezes lightly leaves less to gain (tip_pinch_soft: J3(X0) is 24x the bound).
+    # J3 lowers the contact forces by orders of magnitude (measured 971x-1.8e4x), and comes near
+    # the least J3 of any lift of the object (GraspProblem.normal_force_bound), which it cannot
+    # beat: measured 1.01x-2.23x the bound (4.67x in a run stopped at a local minimum)
     j3, bound = cross["J3"], tables["j3_bound"]
-    assert bound <= j3["J3"] < max(1e-2 * j3["J0"], 1.5 * bound), (j3, bound)
+    assert j3["J3"] < 1e-2 * j3["J0"], j3
+    assert bound <= j3["J3"] < 5.0 * bound, (j3, bound)
     assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0
     from dmocc.solution import GraspSolution
 

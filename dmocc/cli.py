@@ -268,7 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objective", default="J0", choices=["J0", "J1", "J2", "J3", "J4"],
                    help="J0 unity (feasibility), J1 contact centroid, J2 torque rate, J3 normal forces, J4 comfort")
     p.add_argument("--out", required=True, help="solution directory to write")
-    p.add_argument("--guess", help="a solution directory to start from (default: the scenario's kinematic guess)")
+    p.add_argument("--guess", help="a solution directory to start from (default: the scenario's kinematic guess); "
+                                   "a solution of the same objective also gives its multipliers, and a still "
+                                   "optimal one stops at once")
     p.add_argument("--hand", help="override the scenario's hand (bundled name or URDF path)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"], help="NLP solver (default ipopt)")
     p.add_argument("--quiet", action="store_true", help="do not print the solver's iterations")

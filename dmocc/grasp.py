@@ -46,7 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_null_space
-from dmocc.program import MathematicalProgram
+from dmocc.program import WARM_START, MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
 from hand_models.objects import Box, default_face
@@ -83,6 +83,10 @@ _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 
 # iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
 # studies), the warm-started ones at most 423 (lateral J2); beyond that IPOPT was crawling
 _FIRST_MAX_ITER = 600
+# From a solution of the same objective, with its multipliers (dmocc.program.WARM_START): the
+# monotone barrier from mu = 1e-7, at most 150 iterations before the attempts above.
+_FROM_OPTIMUM = {"mu_strategy": "monotone", "mu_init": 1e-7}
+_FROM_OPTIMUM_MAX_ITER = 150
 
 
 def _describe(options: dict) -> str:
@@ -700,11 +704,12 @@ class GraspProblem:
         a first attempt that fails within ``_FIRST_MAX_ITER`` (600) iterations is repeated once
         from the same start with the start's other settings (``_FROM_GUESS_RETRY``,
         ``_FROM_SOLUTION_RETRY``); the solution's iterations and time count both, its status
-        names both. ``options`` go on top of these; a ``max_iter`` among them means a single
-        attempt."""
+        names both. A solution of the same objective (and problem size) is restarted from its
+        multipliers as well (``_FROM_OPTIMUM``), before those attempts. ``options`` go on top
+        of these; a ``max_iter`` among them means a single attempt of each kind."""
         from dmocc.solution import GraspSolution
 
-        w = _objective_weights(objective)
+        given = _objective_weights(objective)
         if initial_guess is None:
             values = self.default_initial_guess()
         elif isinstance(initial_guess, dict):
@@ -715,35 +720,53 @@ class GraspProblem:
         # Scale each objective term by its value at the initial guess, so that the solver sees
         # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2): this changes the
         # scaling of the problem, not its minimiser; reported objective values are unscaled.
+        w = given.copy()
         at_guess = self.evaluate_objectives(x0)
         for i, name in enumerate(OBJECTIVES[1:], start=1):
             if w[i] != 0:
                 w[i] /= max(at_guess[name], 1e-12)
-        self.program.set_parameter(self.weights, w)
-        attempts = [dict(options or {})]
+        user = dict(options or {})
+        attempts = [(user, w, None)]  # (options, scaled weights, initial multipliers)
         if solver == "ipopt":
             first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
                              else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
-            user = dict(options or {})
-            attempts = [{**first, "max_iter": _FIRST_MAX_ITER, **user}]
+            attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, w, None)]
             if "max_iter" not in user:  # a cap the user asked for is a cap: no second attempt
-                attempts.append({**second, **user})
+                attempts.append(({**second, **user}, w, None))
+            duals = self._multipliers_for(given, initial_guess)
+            if duals is not None:  # with the weights the multipliers belong to
+                attempts.insert(0, ({**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}, duals[2], duals[:2]))
         iterations, seconds, statuses = 0, 0.0, []
-        for opts in attempts:
-            key = (solver, repr(sorted(opts.items())), verbose)
+        for a, (opts, weights, start_duals) in enumerate(attempts):
+            self.program.set_parameter(self.weights, weights)
+            key = (solver, repr(sorted(opts.items())), verbose, start_duals is None)
             if key not in self.solver_build_time:
-                self.solver_build_time[key] = self.program.prepare(solver, opts, verbose)
-            result = self.program.solve(solver=solver, options=opts, initial_guess=x0, verbose=verbose)
+                self.solver_build_time[key] = self.program.prepare(
+                    solver, opts if start_duals is None else {**WARM_START, **opts}, verbose)
+            result = self.program.solve(solver=solver, options=opts, initial_guess=x0, verbose=verbose,
+                                        initial_duals=start_duals)
             iterations, seconds = iterations + result.iterations, seconds + result.solve_time
-            statuses.append(result.status)
+            statuses.append(result.status if start_duals is None else f"{result.status} (from its multipliers)")
             if result.success:
                 break
-            if verbose and opts is not attempts[-1]:
+            if verbose and a + 1 < len(attempts):
                 print(f"{objective}: {result.status} after {result.iterations} iterations; "
-                      f"retrying from the same start with IPOPT's {_describe(attempts[-1])}", flush=True)
+                      f"retrying from the same start with IPOPT's {_describe(attempts[a + 1][0])}", flush=True)
         result.iterations, result.solve_time = iterations, seconds
         result.status = "; retried: ".join(statuses)
-        return GraspSolution.from_result(self, objective, result)
+        return GraspSolution.from_result(self, objective, result, weights=weights)
+
+    def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
+        """``(lam_x, lam_g, scaled weights)`` of ``start`` when it is a successful solution of
+        the objective ``given`` on a program of this size, else None."""
+        mult = getattr(start, "multipliers", None) or {}
+        if not (getattr(start, "success", False) and {"lam_x", "lam_g", "weights", "scaled_weights"} <= set(mult)):
+            return None
+        if mult["lam_x"].size != self.program.num_vars or mult["lam_g"].size != self.program.num_constraints:
+            return None
+        if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
+            return None
+        return mult["lam_x"], mult["lam_g"], np.asarray(mult["scaled_weights"], float)
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
         """J1..J4 (unweighted) at a flat variable vector."""

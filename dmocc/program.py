@@ -46,6 +46,13 @@ from dmocc.polish import project
 
 CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# IPOPT from given multipliers: keep the start (and its multipliers) where they are. With its
+# default pushes (1e-3) a solution moves off its active constraints, and IPOPT needs as many
+# iterations to return as from a fresh start (tip_pinch_hard J2 re-solved from its own
+# solution: 0 iterations with these, 242 without the multipliers, 106 from J0's solution).
+WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
+              "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
+              "warm_start_mult_bound_push": 1e-9}
 
 
 @dataclass
@@ -98,6 +105,7 @@ class MathematicalProgramResult:
     values: dict[str, np.ndarray]
     cost_terms: dict[str, float]
     group_violations: list[Violation] = field(default_factory=list)
+    lam_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def value(self, var) -> np.ndarray:
         """The solution of a variable (by its SX object or its name), in its shape."""
@@ -317,9 +325,28 @@ class MathematicalProgram:
         return time.perf_counter() - t0
 
     def solve(self, solver: str = "ipopt", options: dict | None = None, initial_guess: np.ndarray | None = None,
-              verbose: bool = False) -> MathematicalProgramResult:
-        """Solve from the stored initial guess (or the flat vector ``initial_guess``)."""
-        s = self._solver(solver, dict(options or {}), verbose)
+              verbose: bool = False, initial_duals: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> MathematicalProgramResult:
+        """Solve from the stored initial guess (or the flat vector ``initial_guess``).
+
+        ``initial_duals = (lam_x, lam_g)``, the bound and constraint multipliers of an earlier
+        result (``result.lam_x, result.lam_g``), start the solver from them too; IPOPT then
+        keeps the start where it is (``WARM_START``) instead of pushing it 1e-2 into its
+        bounds and estimating new multipliers. From the solution of the same problem it
+        stops at once."""
+        options = dict(options or {})
+        extra = {}
+        if initial_duals is not None:
+            lam_x, lam_g = (np.asarray(v, float).ravel() for v in initial_duals)
+            if lam_x.size != self.num_vars or lam_g.size != self.num_constraints:
+                raise ValueError(f"initial_duals have {lam_x.size} bound and {lam_g.size} constraint multipliers; "
+                                 f"{self.name} has {self.num_vars} variables and {self.num_constraints} constraints")
+            if not (np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g))):
+                raise ValueError("initial_duals have NaN or inf")
+            extra = {"lam_x0": lam_x, "lam_g0": lam_g}
+            if solver == "ipopt":
+                options = {**WARM_START, **options}
+        s = self._solver(solver, options, verbose)
         x0 = self._vec(self._vars, "x0") if initial_guess is None else np.asarray(initial_guess, float)
         p = self._vec(self._params, "x0")
         lbx, ubx = self._vec(self._vars, "lb"), self._vec(self._vars, "ub")
@@ -329,14 +356,14 @@ class MathematicalProgram:
             bad = [b.name for b in self._vars if not np.all(np.isfinite(b.x0))]
             raise ValueError(f"the initial guess has NaN or inf in {bad}")
         t0 = time.perf_counter()
-        out = s(x0=np.clip(x0, lbx, ubx), p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        out = s(x0=np.clip(x0, lbx, ubx), p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **extra)
         elapsed = time.perf_counter() - t0
         stats = s.stats()
         x = np.asarray(out["x"]).ravel()
         status = str(stats.get("return_status", ""))
         success = bool(stats.get("success", False))
         if solver == "ipopt" and status in _CONVERGED:
-            opts = options or {}
+            opts = options
             tol = float(opts.get("constr_viol_tol", opts.get("ipopt.constr_viol_tol", CONSTR_VIOL_TOL)))
             # polished to 1e-11 where Newton steps get there (re-simulations of the optimal torques
             # amplify the residuals left), accepted at ``tol``
@@ -348,9 +375,11 @@ class MathematicalProgram:
             if not success:
                 status += f"; feasibility polish left a violation of {polished.violation:.1e}"
             elapsed = time.perf_counter() - t0
-        return self.evaluate(x, p, solver=solver, success=success, status=status,
-                             iterations=int(stats.get("iter_count", -1)), solve_time=elapsed,
-                             lam_g=np.asarray(out["lam_g"]).ravel())
+        result = self.evaluate(x, p, solver=solver, success=success, status=status,
+                               iterations=int(stats.get("iter_count", -1)), solve_time=elapsed,
+                               lam_g=np.asarray(out["lam_g"]).ravel())
+        result.lam_x = np.asarray(out["lam_x"]).ravel()
+        return result
 
     def _jac_g(self) -> ca.Function:
         """``(x, p) -> (g, dg/dx)``: the assembled Jacobian of kept calls, else CasADi's."""

@@ -4,7 +4,7 @@
 success, solver status, iterations, solve time, objective values J1-J4, phase
 durations, the largest violation per constraint group, versions) and
 ``arrays.npz`` (every unknown by name, plus the time grid, director
-configurations and contact forces). ``GraspSolution.load(dir)`` restores it
+configurations and contact forces, and the solver's multipliers). ``GraspSolution.load(dir)`` restores it
 for plots, viewers and warm starts. A failed solve is saved the same way, with
 ``success = false`` and its violations.
 """
@@ -44,10 +44,15 @@ class GraspSolution:
     variables: dict[str, np.ndarray]
     derived: dict[str, np.ndarray] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    # the solver's multipliers (lam_x, lam_g) and the objective weights they belong to
+    # (weights as given, scaled as solved): a later solve of the same objective starts from them
+    multipliers: dict[str, np.ndarray] = field(default_factory=dict)
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_result(cls, problem, objective, result) -> "GraspSolution":
+    def from_result(cls, problem, objective, result, weights: np.ndarray | None = None) -> "GraspSolution":
+        """The solution of ``result``; ``weights`` (the objective weights the solver saw,
+        scaled) keep its multipliers for later warm starts."""
         values = {name: np.asarray(v) for name, v in result.values.items()}
         sol = cls(
             scenario=problem.scenario.name,
@@ -64,6 +69,9 @@ class GraspSolution:
             variables=values,
         )
         sol.derived = derive(problem, values)
+        if weights is not None and result.lam_x.size:
+            sol.multipliers = {"lam_x": np.asarray(result.lam_x), "lam_g": np.asarray(result.lam_g),
+                               "weights": _given_weights(objective), "scaled_weights": np.asarray(weights, float)}
         sol.info = {"hand": problem.scenario.hand, "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
                     "contacts": [c.body for c in problem.scenario.contacts],
@@ -95,6 +103,12 @@ class GraspSolution:
                  f"  T_k = {tk:.4f} s, T_m = {tm:.4f} s; " +
                  ", ".join(f"{k} = {v:.4g}" for k, v in self.objectives.items() if k != "J0"),
                  f"  largest violation: {worst.get('group')} {worst.get('amount', 0):.2e} at {worst.get('label')}"]
+        obj_step, joint_step = step_rotations(self.derived["q_obj"], self.variables["theta"])
+        top = max(obj_step.max(), joint_step.max())
+        lines.append(f"  largest rotation per time step: object {np.degrees(obj_step.max()):.0f} deg, joint "
+                     f"{np.degrees(joint_step.max()):.0f} deg" +
+                     (" (beyond 90 deg the nodes do not resolve the motion: dmocc.solution.ALIASING_ROTATION)"
+                      if top > ALIASING_ROTATION else ""))
         return "\n".join(lines)
 
     # ------------------------------------------------------------------ files
@@ -111,6 +125,7 @@ class GraspSolution:
         tmp.write_text(json.dumps(meta, indent=2, default=_json_default))
         arrays = {f"var/{k}": v for k, v in self.variables.items()}
         arrays.update({f"derived/{k}": v for k, v in self.derived.items()})
+        arrays.update({f"multipliers/{k}": v for k, v in self.multipliers.items()})
         np.savez_compressed(out / "arrays.npz", **arrays)
         tmp.replace(out / "metadata.json")
         return out
@@ -125,9 +140,16 @@ class GraspSolution:
         with np.load(path / "arrays.npz") as data:
             variables = {k[4:]: data[k] for k in data.files if k.startswith("var/")}
             derived = {k[8:]: data[k] for k in data.files if k.startswith("derived/")}
+            multipliers = {k[12:]: data[k] for k in data.files if k.startswith("multipliers/")}
         return cls(meta["scenario"], meta["scenario_digest"], meta["objective"], meta["success"], meta["status"],
                    meta["solver"], meta["iterations"], meta["solve_time"], meta["objectives"], meta["violations"],
-                   variables, derived, meta.get("info", {}))
+                   variables, derived, meta.get("info", {}), multipliers)
+
+
+def _given_weights(objective) -> np.ndarray:
+    from dmocc.grasp import _objective_weights
+
+    return _objective_weights(objective)
 
 
 def _json_default(obj):
@@ -138,8 +160,23 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
+# A step that turns a body by alpha carries the discrete momentum of sin(alpha) / h in the
+# midpoint rule on directors (tests/test_integrator.py, the same as a step of pi - alpha): beyond
+# pi/2 the nodes no longer resolve the motion between them, and the step is an alias.
+ALIASING_ROTATION = np.pi / 2
+
+
+def step_rotations(q_obj: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per time step: the object's rotation angle (rad, from its director configurations,
+    one row per node) and each joint's angle change (rad, one row per node)."""
+    rot = [q[3:].reshape(3, 3).T for q in q_obj]
+    obj = np.array([np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0)) for a, b in zip(rot, rot[1:])])
+    return obj, np.abs(np.diff(theta, axis=0))
+
+
 def derive(problem, values: dict) -> dict[str, np.ndarray]:
-    """Time grid, director configurations, object trajectory and contact forces."""
+    """Time grid, director configurations, object trajectory, contact forces and the
+    rotations per time step (:func:`step_rotations`)."""
     nk, nm, N = problem.nk, problem.nm, problem.N
     tk, tm = values["T"]
     t = np.concatenate([np.linspace(0, tk, nk + 1), tk + np.linspace(0, tm, nm + 1)[1:]])
@@ -156,5 +193,6 @@ def derive(problem, values: dict) -> dict[str, np.ndarray]:
             n_obj = problem.obj.contact_frame(q_obj[nk + j], values["rho_obj"][c], problem.faces[c])[:, 0]
             forces[j, c] = f
             normal[j, c] = f @ n_obj
+    obj_step, joint_step = step_rotations(q_obj, theta)
     return {"t": t, "q": q, "q_obj": q_obj, "contact_force": forces, "normal_force": normal,
-            "t_contact": t[nk:]}
+            "t_contact": t[nk:], "object_step_rotation": obj_step, "joint_step_rotation": joint_step}

@@ -140,6 +140,24 @@ def test_solution_round_trips_through_its_directory(tip_pinch, tmp_path):
     assert back.durations == sol.durations
 
 
+def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
+    """Re-solved from itself (through its directory), a solution stops at once: its
+    multipliers are saved with it and given back to IPOPT. A start without them iterates, and
+    a solution of another objective is only a primal start."""
+    problem, sol0 = tip_pinch
+    sol0.save(tmp_path / "J0")
+    back = GraspSolution.load(tmp_path / "J0")
+    for name in ("lam_x", "lam_g", "weights", "scaled_weights"):
+        np.testing.assert_array_equal(back.multipliers[name], sol0.multipliers[name])
+    again = problem.solve("J0", initial_guess=back)
+    assert again.success and again.iterations == 0 and "(from its multipliers)" in again.status
+    for name, value in sol0.variables.items():
+        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-12)
+    back.multipliers = {}
+    assert problem.solve("J0", initial_guess=back, options={"max_iter": 50}).iterations > 0
+    assert problem._multipliers_for(np.eye(5)[3], sol0) is None  # J3 from a J0 solution
+
+
 def test_warm_started_objective_improves_on_the_feasible_guess(tip_pinch):
     problem, sol0 = tip_pinch
     sol4 = problem.solve("J4", initial_guess=sol0)
@@ -241,9 +259,10 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     problem, sol0 = tip_pinch
     real, calls = problem.program.solve, []
 
-    def two_iterations(solver="ipopt", options=None, initial_guess=None, verbose=False):
+    def two_iterations(solver="ipopt", options=None, initial_guess=None, verbose=False, initial_duals=None):
         calls.append(dict(options))
-        result = real(solver=solver, options={**options, "max_iter": 2}, initial_guess=initial_guess)
+        result = real(solver=solver, options={**options, "max_iter": 2}, initial_guess=initial_guess,
+                      initial_duals=initial_duals)
         result.success = len(calls) > 1  # the first attempt "fails"
         return result
 

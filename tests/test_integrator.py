@@ -244,3 +244,35 @@ def test_integrator_benchmark_writes_energy_and_momentum_figures(tmp_path):
         scale = report[f"initial_{kind}_momentum_norm"]
         assert report[f"del_{kind}_momentum_deviation_max"] < 1e-12 * scale
         assert report[f"del_{kind}_momentum_deviation_max"] < report[f"rk4_{kind}_momentum_deviation_max"]
+
+
+def test_a_step_of_alpha_and_of_pi_minus_alpha_carry_the_same_momentum():
+    """The midpoint discrete Lagrangian on directors (eq. 4.15, constant M): a free box
+    turned by alpha about d3 in one step of h has the discrete angular momentum
+    (E1 + E2) sin(alpha) / h about d3 (analytic, E the Euler tensor), so alpha and
+    pi - alpha are the same motion to the discrete equations: dmocc.solution.ALIASING_ROTATION
+    = pi / 2 is where steps stop resolving the motion."""
+    from dmocc.lagrangian import momentum_maps, object_mechanics
+    from dmocc.solution import ALIASING_ROTATION, step_rotations
+    from hand_models import Box
+    from hand_models.rotations import rotation_about
+
+    box = Box((0.012, 0.0015, 0.025), 0.008)
+    mech = object_mechanics(box, gravity=(0.0, 0.0, 0.0))
+    ang = momentum_maps(1)
+    h = 0.02
+
+    def momentum(alpha):
+        q0 = box.director_q(np.zeros(3), np.eye(3))
+        q1 = box.director_q(np.zeros(3), rotation_about(np.array([0.0, 0.0, 1.0]), alpha))
+        p = mech.momentum(q0, q1, ca.DM.zeros(0), h)
+        return np.asarray(ang(q1, p)[1]).ravel(), q0, q1
+
+    e = box.euler
+    for alpha in (0.3, 1.2):
+        near, q0, q1 = momentum(alpha)
+        far, _, q1_far = momentum(np.pi - alpha)
+        np.testing.assert_allclose(near, [0.0, 0.0, (e[0] + e[1]) * np.sin(alpha) / h], rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(far, near, rtol=1e-12, atol=1e-18)
+        obj_step, _ = step_rotations(np.array([q0, q1_far]), np.zeros((2, 1)))
+        assert obj_step[0] == pytest.approx(np.pi - alpha) and obj_step[0] > ALIASING_ROTATION

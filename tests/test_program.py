@@ -29,6 +29,22 @@ def test_solution_of_an_analytic_projection(solver, symbolic):
     assert result.cost_breakdown() == {"distance": pytest.approx(result.cost)}
 
 
+def test_multipliers_are_the_analytic_ones_and_restart_the_solve():
+    """At the projection (0, 1, 0.25), 2 (x - a) + lam_plane (1, 1, 0) + lam_cap (0, 0, 1) = 0:
+    lam_plane = 2, lam_cap = 0.5 (CasADi's sign, f + lam^T g), no bound active. Given back as
+    initial duals, IPOPT stops at iteration 0; without them it iterates."""
+    prog, x, _ = _projection_program()
+    result = prog.solve()
+    np.testing.assert_allclose(result.lam_g, [2.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(result.lam_x, 0.0, atol=1e-6)
+    again = prog.solve(initial_guess=result.x, initial_duals=(result.lam_x, result.lam_g))
+    assert again.success and again.iterations == 0
+    np.testing.assert_allclose(again.x, result.x, atol=1e-12)
+    assert prog.solve(initial_guess=result.x).iterations > 0
+    with pytest.raises(ValueError, match="3 variables and 2 constraints"):
+        prog.solve(initial_duals=(np.zeros(3), np.zeros(5)))
+
+
 def test_violations_name_group_and_label():
     prog, x, _ = _projection_program()
     result = prog.evaluate(prog.pack({"x": [0.5, 0.7, 0.9]}))

@@ -735,7 +735,8 @@ class GraspProblem:
                 attempts.append(({**second, **user}, w, None))
             duals = self._multipliers_for(given, initial_guess)
             if duals is not None:  # with the weights the multipliers belong to
-                attempts.insert(0, ({**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}, duals[2], duals[:2]))
+                restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}
+                attempts.insert(0, (restart, duals[2], duals[:2]))
         iterations, seconds, statuses = 0, 0.0, []
         for a, (opts, weights, start_duals) in enumerate(attempts):
             self.program.set_parameter(self.weights, weights)
@@ -758,9 +759,11 @@ class GraspProblem:
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
         """``(lam_x, lam_g, scaled weights)`` of ``start`` when it is a successful solution of
-        the objective ``given`` on a program of this size, else None."""
+        the objective ``given`` for this scenario (same digest and program size), else None."""
         mult = getattr(start, "multipliers", None) or {}
         if not (getattr(start, "success", False) and {"lam_x", "lam_g", "weights", "scaled_weights"} <= set(mult)):
+            return None
+        if getattr(start, "scenario_digest", None) != self.scenario.digest:
             return None
         if mult["lam_x"].size != self.program.num_vars or mult["lam_g"].size != self.program.num_constraints:
             return None

@@ -161,8 +161,9 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            "| joint angle, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][1].max()):.0f}" for j in objs) + " |",
            "", "In the midpoint rule on directors a step that turns a body by alpha carries the momentum of "
            "sin(alpha) / h, the same as a step of 180 deg - alpha: beyond 90 deg the nodes no longer resolve "
-           "the motion between them. Objectives that leave the motion free (J1, J4 on the closure posture; J2 "
-           "on torque changes only) can use such steps; the thesis' node counts do not prevent them. "
+           "the motion between them. With the thesis' node counts the fast parts of a motion can take such "
+           "steps: the forearm's pronation while reaching, and the object under objectives that leave its "
+           "motion free (J2 on torque changes, J4 on the closure posture). "
            + (f"Beyond 90 deg here: {', '.join(aliased)}." if aliased else "None beyond 90 deg here.")]
     md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
            "|---|---|---|---|---|---|"]

@@ -1,5 +1,7 @@
 """The grasping OCP on the tip pinch (issue 4 acceptance, the parts that run in the default suite)."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -156,6 +158,8 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     back.multipliers = {}
     assert problem.solve("J0", initial_guess=back, options={"max_iter": 50}).iterations > 0
     assert problem._multipliers_for(np.eye(5)[3], sol0) is None  # J3 from a J0 solution
+    assert problem._multipliers_for(np.eye(5)[0], dataclasses.replace(sol0, scenario_digest="other")) is None
+    assert problem._multipliers_for(np.eye(5)[0], sol0) is not None
 
 
 def test_warm_started_objective_improves_on_the_feasible_guess(tip_pinch):

@@ -47,9 +47,9 @@ from dmocc.polish import project
 CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # IPOPT from given multipliers: keep the start (and its multipliers) where they are. With its
-# default pushes (1e-3) a solution moves off its active constraints, and IPOPT needs as many
-# iterations to return as from a fresh start (tip_pinch_hard J2 re-solved from its own
-# solution: 0 iterations with these, 242 without the multipliers, 106 from J0's solution).
+# default pushes (1e-3) a solution moves off its active constraints. The 20 chapter 5 study
+# solutions, each re-solved from itself (GraspProblem.solve): 16 stop at iteration 0, the other
+# four in 50-70 (248 iterations in all); from the primal point alone 4236 (lateral J4: 1721).
 WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
               "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
               "warm_start_mult_bound_push": 1e-9}
@@ -331,8 +331,8 @@ class MathematicalProgram:
 
         ``initial_duals = (lam_x, lam_g)``, the bound and constraint multipliers of an earlier
         result (``result.lam_x, result.lam_g``), start the solver from them too; IPOPT then
-        keeps the start where it is (``WARM_START``) instead of pushing it 1e-2 into its
-        bounds and estimating new multipliers. From the solution of the same problem it
+        keeps the start where it is (``WARM_START``) instead of pushing it into its bounds
+        and estimating new multipliers. From the solution of the same problem it
         stops at once."""
         options = dict(options or {})
         extra = {}

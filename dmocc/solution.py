@@ -4,8 +4,9 @@
 success, solver status, iterations, solve time, objective values J1-J4, phase
 durations, the largest violation per constraint group, versions) and
 ``arrays.npz`` (every unknown by name, plus the time grid, director
-configurations and contact forces, and the solver's multipliers). ``GraspSolution.load(dir)`` restores it
-for plots, viewers and warm starts. A failed solve is saved the same way, with
+configurations, contact forces and rotations per step, and the solver's
+multipliers). ``GraspSolution.load(dir)`` restores it for plots, viewers and
+warm starts. A failed solve is saved the same way, with
 ``success = false`` and its violations.
 """
 

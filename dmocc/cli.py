@@ -277,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, metavar="N",
                    help="stop the solver after N iterations, in one attempt; a solve stopped there counts as "
                         "failed (default: IPOPT 600, then once more from the same start with other settings up "
-                        "to 3000; SQP 500)")
+                        "to 3000, after at most 150 from the multipliers of a --guess of the same objective; "
+                        "SQP 500)")
     p.set_defaults(func=_solve)
 
     p = sub.add_parser("study", help="solve J0..J4 for a scenario and write the thesis' tables and figures",

@@ -46,7 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_null_space
-from dmocc.program import WARM_START, MathematicalProgram
+from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
 from hand_models.objects import Box, default_face
@@ -84,7 +84,9 @@ _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 
 # studies), the warm-started ones at most 423 (lateral J2); beyond that IPOPT was crawling
 _FIRST_MAX_ITER = 600
 # From a solution of the same objective, with its multipliers (dmocc.program.WARM_START): the
-# monotone barrier from mu = 1e-7, at most 150 iterations before the attempts above.
+# monotone barrier from mu = 1e-7, at most 150 iterations before the attempts above. The 20
+# study solutions re-solved from themselves: 16 stop at iteration 0, four (stopped by IPOPT at
+# its acceptable level) take 50-70; from mu = 1e-9 two of those four ran to their cap.
 _FROM_OPTIMUM = {"mu_strategy": "monotone", "mu_init": 1e-7}
 _FROM_OPTIMUM_MAX_ITER = 150
 
@@ -704,9 +706,10 @@ class GraspProblem:
         a first attempt that fails within ``_FIRST_MAX_ITER`` (600) iterations is repeated once
         from the same start with the start's other settings (``_FROM_GUESS_RETRY``,
         ``_FROM_SOLUTION_RETRY``); the solution's iterations and time count both, its status
-        names both. A solution of the same objective (and problem size) is restarted from its
-        multipliers as well (``_FROM_OPTIMUM``), before those attempts. ``options`` go on top
-        of these; a ``max_iter`` among them means a single attempt of each kind."""
+        names both. A successful solution of the same objective and scenario is restarted from
+        its multipliers first (``_FROM_OPTIMUM``, at most 150 iterations). ``options`` go on
+        top of these; a ``max_iter`` among them means a single attempt (the restart, if there
+        is one)."""
         from dmocc.solution import GraspSolution
 
         given = _objective_weights(objective)
@@ -730,20 +733,19 @@ class GraspProblem:
         if solver == "ipopt":
             first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
                              else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
-            attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, w, None)]
-            if "max_iter" not in user:  # a cap the user asked for is a cap: no second attempt
-                attempts.append(({**second, **user}, w, None))
+            attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, w, None), ({**second, **user}, w, None)]
             duals = self._multipliers_for(given, initial_guess)
             if duals is not None:  # with the weights the multipliers belong to
                 restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}
                 attempts.insert(0, (restart, duals[2], duals[:2]))
+            if "max_iter" in user:  # a cap the user asked for is a cap: one attempt
+                attempts = attempts[:1]
         iterations, seconds, statuses = 0, 0.0, []
         for a, (opts, weights, start_duals) in enumerate(attempts):
             self.program.set_parameter(self.weights, weights)
             key = (solver, repr(sorted(opts.items())), verbose, start_duals is None)
             if key not in self.solver_build_time:
-                self.solver_build_time[key] = self.program.prepare(
-                    solver, opts if start_duals is None else {**WARM_START, **opts}, verbose)
+                self.solver_build_time[key] = self.program.prepare(solver, opts, verbose, start_duals is not None)
             result = self.program.solve(solver=solver, options=opts, initial_guess=x0, verbose=verbose,
                                         initial_duals=start_duals)
             iterations, seconds = iterations + result.iterations, seconds + result.solve_time
@@ -755,7 +757,8 @@ class GraspProblem:
                       f"retrying from the same start with IPOPT's {_describe(attempts[a + 1][0])}", flush=True)
         result.iterations, result.solve_time = iterations, seconds
         result.status = "; retried: ".join(statuses)
-        return GraspSolution.from_result(self, objective, result, weights=weights)
+        return GraspSolution.from_result(self, objective, result, multipliers={
+            "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": weights})
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
         """``(lam_x, lam_g, scaled weights)`` of ``start`` when it is a successful solution of

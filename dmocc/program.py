@@ -318,10 +318,12 @@ class MathematicalProgram:
                 raise ValueError(f"solver must be 'ipopt' or 'sqp', not {solver!r}")
         return self._solvers[key]
 
-    def prepare(self, solver: str = "ipopt", options: dict | None = None, verbose: bool = False) -> float:
-        """Build (and cache) the solver with its exact derivatives; returns the seconds it took."""
+    def prepare(self, solver: str = "ipopt", options: dict | None = None, verbose: bool = False,
+                from_duals: bool = False) -> float:
+        """Build (and cache) the solver with its exact derivatives, as ``solve`` will use it
+        (``from_duals``: with ``initial_duals``); returns the seconds it took."""
         t0 = time.perf_counter()
-        self._solver(solver, dict(options or {}), verbose)
+        self._solver(solver, _with_warm_start(solver, options, from_duals), verbose)
         return time.perf_counter() - t0
 
     def solve(self, solver: str = "ipopt", options: dict | None = None, initial_guess: np.ndarray | None = None,
@@ -334,7 +336,7 @@ class MathematicalProgram:
         keeps the start where it is (``WARM_START``) instead of pushing it into its bounds
         and estimating new multipliers. From the solution of the same problem it
         stops at once."""
-        options = dict(options or {})
+        options = _with_warm_start(solver, options, initial_duals is not None)
         extra = {}
         if initial_duals is not None:
             lam_x, lam_g = (np.asarray(v, float).ravel() for v in initial_duals)
@@ -344,8 +346,6 @@ class MathematicalProgram:
             if not (np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g))):
                 raise ValueError("initial_duals have NaN or inf")
             extra = {"lam_x0": lam_x, "lam_g0": lam_g}
-            if solver == "ipopt":
-                options = {**WARM_START, **options}
         s = self._solver(solver, options, verbose)
         x0 = self._vec(self._vars, "x0") if initial_guess is None else np.asarray(initial_guess, float)
         p = self._vec(self._params, "x0")
@@ -447,6 +447,12 @@ class MathematicalProgram:
             if b.name in values:
                 x[b.offset:b.offset + b.size] = _broadcast(values[b.name], b.sym.shape, b.size)
         return x
+
+
+def _with_warm_start(solver: str, options: dict | None, from_duals: bool) -> dict:
+    """The solver options, with IPOPT's ``WARM_START`` under them when it starts from duals."""
+    options = dict(options or {})
+    return {**WARM_START, **options} if from_duals and solver == "ipopt" else options
 
 
 def _one_blas_thread() -> None:

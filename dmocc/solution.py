@@ -51,9 +51,9 @@ class GraspSolution:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_result(cls, problem, objective, result, weights: np.ndarray | None = None) -> "GraspSolution":
-        """The solution of ``result``; ``weights`` (the objective weights the solver saw,
-        scaled) keep its multipliers for later warm starts."""
+    def from_result(cls, problem, objective, result, multipliers: dict | None = None) -> "GraspSolution":
+        """The solution of ``result``; ``multipliers`` (``lam_x``, ``lam_g`` and the objective
+        weights they belong to, as given and as scaled for the solver) are kept for restarts."""
         values = {name: np.asarray(v) for name, v in result.values.items()}
         sol = cls(
             scenario=problem.scenario.name,
@@ -70,9 +70,8 @@ class GraspSolution:
             variables=values,
         )
         sol.derived = derive(problem, values)
-        if weights is not None and result.lam_x.size:
-            sol.multipliers = {"lam_x": np.asarray(result.lam_x), "lam_g": np.asarray(result.lam_g),
-                               "weights": _given_weights(objective), "scaled_weights": np.asarray(weights, float)}
+        if multipliers and np.asarray(multipliers["lam_x"]).size:
+            sol.multipliers = {k: np.asarray(v, float) for k, v in multipliers.items()}
         sol.info = {"hand": problem.scenario.hand, "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
                     "contacts": [c.body for c in problem.scenario.contacts],
@@ -104,13 +103,23 @@ class GraspSolution:
                  f"  T_k = {tk:.4f} s, T_m = {tm:.4f} s; " +
                  ", ".join(f"{k} = {v:.4g}" for k, v in self.objectives.items() if k != "J0"),
                  f"  largest violation: {worst.get('group')} {worst.get('amount', 0):.2e} at {worst.get('label')}"]
-        obj_step, joint_step = step_rotations(self.derived["q_obj"], self.variables["theta"])
-        top = max(obj_step.max(), joint_step.max())
-        lines.append(f"  largest rotation per time step: object {np.degrees(obj_step.max()):.0f} deg, joint "
-                     f"{np.degrees(joint_step.max()):.0f} deg" +
+        obj_step, joint_step = self.largest_step_rotations()
+        lines.append(f"  largest rotation per time step: object {np.degrees(obj_step):.0f} deg, joint "
+                     f"{np.degrees(joint_step):.0f} deg" +
                      (" (beyond 90 deg the nodes do not resolve the motion: dmocc.solution.ALIASING_ROTATION)"
-                      if top > ALIASING_ROTATION else ""))
+                      if max(obj_step, joint_step) > ALIASING_ROTATION else ""))
         return "\n".join(lines)
+
+    def largest_step_rotations(self) -> tuple[float, float]:
+        """The largest rotation of the object and the largest joint angle change in one time
+        step (rad; :func:`step_rotations`, from the derived arrays or, in files written before
+        they were, from the trajectory)."""
+        d = self.derived
+        if "object_step_rotation" in d:
+            obj_step, joint_step = d["object_step_rotation"], d["joint_step_rotation"]
+        else:
+            obj_step, joint_step = step_rotations(d["q_obj"], self.variables["theta"])
+        return float(np.max(obj_step)), float(np.max(joint_step))
 
     # ------------------------------------------------------------------ files
     def save(self, directory: str | Path) -> Path:
@@ -145,12 +154,6 @@ class GraspSolution:
         return cls(meta["scenario"], meta["scenario_digest"], meta["objective"], meta["success"], meta["status"],
                    meta["solver"], meta["iterations"], meta["solve_time"], meta["objectives"], meta["violations"],
                    variables, derived, meta.get("info", {}), multipliers)
-
-
-def _given_weights(objective) -> np.ndarray:
-    from dmocc.grasp import _objective_weights
-
-    return _objective_weights(objective)
 
 
 def _json_default(obj):

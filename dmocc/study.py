@@ -19,7 +19,7 @@ import numpy as np
 
 from dmocc.grasp import OBJECTIVE_NAMES, OBJECTIVES
 from dmocc.scenario import Scenario, load
-from dmocc.solution import ALIASING_ROTATION, step_rotations
+from dmocc.solution import ALIASING_ROTATION
 
 
 def _log(message: str) -> None:
@@ -153,12 +153,12 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            + " | ".join(f"{1e3 * solutions[j].info.get('reaching_penetration', float('nan')):.2f}" for j in objs) + " |",
            "", "Coal's signed distance between every collision geometry of the hand and the object at the "
            "reaching nodes 0 ... N_k - 1 (acceptance: at most 1 mm)."]
-    steps = {j: step_rotations(solutions[j].derived["q_obj"], solutions[j].variables["theta"]) for j in objs}
-    aliased = [f"X{j[1]}" for j in objs if max(steps[j][0].max(), steps[j][1].max()) > ALIASING_ROTATION]
+    steps = {j: solutions[j].largest_step_rotations() for j in objs}
+    aliased = [f"X{j[1]}" for j in objs if max(steps[j]) > ALIASING_ROTATION]
     md += ["", "## Rotation per time step", "",
            "| solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols),
-           "| object, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][0].max()):.0f}" for j in objs) + " |",
-           "| joint angle, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][1].max()):.0f}" for j in objs) + " |",
+           "| object, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][0]):.0f}" for j in objs) + " |",
+           "| joint angle, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][1]):.0f}" for j in objs) + " |",
            "", "In the midpoint rule on directors a step that turns a body by alpha carries the momentum of "
            "sin(alpha) / h, the same as a step of 180 deg - alpha: beyond 90 deg the nodes no longer resolve "
            "the motion between them. With the thesis' node counts the fast parts of a motion can take such "

@@ -155,6 +155,8 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     assert again.success and again.iterations == 0 and "(from its multipliers)" in again.status
     for name, value in sol0.variables.items():
         np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-12)
+    capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only
+    assert capped.iterations == 0 and "retried" not in capped.status
     back.multipliers = {}
     assert problem.solve("J0", initial_guess=back, options={"max_iter": 50}).iterations > 0
     assert problem._multipliers_for(np.eye(5)[3], sol0) is None  # J3 from a J0 solution

@@ -75,18 +75,29 @@ OBJECTIVE_NAMES = {
 # monotone barrier from mu = 1e-4. As the first attempt that one solved all 16 warm starts (at
 # most 795 iterations) but took 90 s for the 16 against 134 s, and 6 of them over 5 s against
 # 3; as the retry it solves the lateral pinch's J4 in 512 iterations, where the adaptive rule
-# crawls past 3000 (and IPOPT's default settings, the retry before, took 2788).
+# crawls past 3000 (and IPOPT's default settings, the retry before, took 2788). Since the
+# contact-point bounds that touch the digit cylinders went (``_contact_point_variables``), the
+# adaptive first attempt solves all 16 warm starts, at most 400 iterations (lateral J4; 1869
+# for the four studies with their J0s); the monotone barrier from mu = 1e-3 as the first
+# attempt took 2381 (lateral J4 193, the tip pinches' J4s 425 and 468 against 46 and 83).
 _FROM_GUESS = {"mu_strategy": "monotone", "mu_init": 1e-2}
 _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
-_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3}
+# From a solution IPOPT also stops after 3 (not 10) acceptable iterations in a row (errors below
+# 1e-5, objective change below 1e-8; dmocc.program): the four studies took 1701 iterations
+# against 1869 with the same objective values to three digits (palmar J1 +0.03%); after 1
+# the lateral pinch's J2 and J3 ended 2% above their optima.
+_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3, "acceptable_iter": 3}
 _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 1e-4}
 # iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
-# studies), the warm-started ones at most 423 (lateral J2); beyond that IPOPT was crawling
+# studies), the warm-started ones at most 423 (lateral J2; since the bounds went, 400 for
+# lateral J4); beyond that IPOPT was crawling
 _FIRST_MAX_ITER = 600
 # From a solution of the same objective, with its multipliers (dmocc.program.WARM_START): the
 # monotone barrier from mu = 1e-7, at most 150 iterations before the attempts above. The 20
 # study solutions re-solved from themselves: 16 stop at iteration 0, four (stopped by IPOPT at
-# its acceptable level) take 50-70; from mu = 1e-9 two of those four ran to their cap.
+# its acceptable level) take 50-70; from mu = 1e-9 two of those four ran to their cap. Since
+# the contact-point bounds went: 13 at iteration 0, six in 32-69, and the soft tip pinch's J1
+# (9e-22 at its optimum) fails the restart and takes 15 more (433 for the 20).
 _FROM_OPTIMUM = {"mu_strategy": "monotone", "mu_init": 1e-7}
 _FROM_OPTIMUM_MAX_ITER = 150
 
@@ -246,16 +257,31 @@ class GraspProblem:
                 "rho": result.value("rho"), "rho_obj": result.value("rho_obj")}
 
     def _contact_point_variables(self, prog):
-        lo = np.array([c.rho_lower for c in self.scenario.contacts])
-        hi = np.array([c.rho_upper for c in self.scenario.contacts])
+        """The contact points on the digits ``rho`` (in the body's directors, on its cylinder
+        of radius r: ``rho_x^2 + rho_y^2 = r^2``, the "digit surface" rows) and on the object.
+
+        The scenario's area ``lower <= rho <= upper`` (eq. 3.32) is kept for the axial
+        coordinate and for radial bounds inside the radius. A radial bound at +-r or beyond
+        is implied by the cylinder and is left out: at +-r it touches the circle, so where a
+        contact point reaches it (the pulp's centre, y = -r) its gradient is parallel to the
+        digit surface row's, the active constraints are linearly dependent and the
+        multipliers of the two are not determined. With those bounds the four studies took
+        2807 IPOPT iterations, without them 1869 (the lateral pinch's J4 1112 against 400;
+        docs/chapter5_report.md)."""
+        lo = np.array([c.rho_lower for c in self.scenario.contacts], float)
+        hi = np.array([c.rho_upper for c in self.scenario.contacts], float)
+        lo_var, hi_var = lo.copy(), hi.copy()
         guess = np.zeros((self.nc, 3))
         for c, spec in enumerate(self.scenario.contacts):
             r = self.model.body(spec.body).cylinder[0]
+            implied = r * (1.0 - 1e-9)
+            lo_var[c, :2] = np.where(lo[c, :2] <= -implied, -np.inf, lo[c, :2])
+            hi_var[c, :2] = np.where(hi[c, :2] >= implied, np.inf, hi[c, :2])
             centre = (lo[c] + hi[c]) / 2
             radial = centre[:2] if np.linalg.norm(centre[:2]) > 1e-9 else np.array([0.0, -1.0])
             guess[c, :2] = r * radial / np.linalg.norm(radial)
             guess[c, 2] = centre[2]
-        rho = prog.new_variables("rho", (self.nc, 3), lo, hi, guess)
+        rho = prog.new_variables("rho", (self.nc, 3), lo_var, hi_var, guess)
         rho_o = prog.new_variables("rho_obj", (self.nc, 3), -1.0, 1.0, 0.0)
         return rho, rho_o
 
@@ -723,18 +749,24 @@ class GraspProblem:
         # Scale each objective term by its value at the initial guess, so that the solver sees
         # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2): this changes the
         # scaling of the problem, not its minimiser; reported objective values are unscaled.
-        w = given.copy()
-        at_guess = self.evaluate_objectives(x0)
-        for i, name in enumerate(OBJECTIVES[1:], start=1):
-            if w[i] != 0:
-                w[i] /= max(at_guess[name], 1e-12)
+        # A solution of the same objective keeps the scaling it was solved with: at its own
+        # optimum a term can be nearly zero (J1 = 9e-22 at the soft tip pinch's X1), and scaling
+        # by that value (1e12) left IPOPT unable to converge again in 3600 iterations.
+        duals = self._multipliers_for(given, initial_guess) if solver == "ipopt" else None
+        if duals is not None:
+            w = duals[2]
+        else:
+            w = given.copy()
+            at_guess = self.evaluate_objectives(x0)
+            for i, name in enumerate(OBJECTIVES[1:], start=1):
+                if w[i] != 0:
+                    w[i] /= max(at_guess[name], 1e-12)
         user = dict(options or {})
         attempts = [(user, w, None)]  # (options, scaled weights, initial multipliers)
         if solver == "ipopt":
             first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
                              else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
             attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, w, None), ({**second, **user}, w, None)]
-            duals = self._multipliers_for(given, initial_guess)
             if duals is not None:  # with the weights the multipliers belong to
                 restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}
                 attempts.insert(0, (restart, duals[2], duals[:2]))

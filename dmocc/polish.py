@@ -40,7 +40,7 @@ class Polish:
 
 def project(x: np.ndarray, p: np.ndarray, jac_g: ca.Function, lbx: np.ndarray, ubx: np.ndarray,
             lbg: np.ndarray, ubg: np.ndarray, tol: float = 1e-11, max_steps: int = 12,
-            margin: float = 1e-8) -> Polish:
+            margin: float = 1e-8, enough: float = 0.0) -> Polish:
     """Newton projection of ``x`` onto ``lbg <= g(x) <= ubg``, ``lbx <= x <= ubx`` (each
     step is clipped into the bounds; the violation counts both).
 
@@ -48,7 +48,10 @@ def project(x: np.ndarray, p: np.ndarray, jac_g: ca.Function, lbx: np.ndarray, u
     lowers the largest violation; otherwise it is damped, Levenberg-Marquardt fashion
     (``dx = J_W^T (J_W J_W^T + eps I)^-1 r`` with ``eps`` raised 100x), which keeps nearly
     dependent active rows from throwing the point off. Stops when the largest violation is
-    below ``tol`` or after ``max_steps`` Jacobian evaluations; returns the best point."""
+    below ``tol``, after ``max_steps`` Jacobian evaluations, or at the first step that does not
+    lower a violation already below ``enough`` (on the grasping OCP such points stall at
+    1e-10, where the rows' rounding is; the damped retries cost 0.4-0.9 s of a 4.5 s solve
+    there); returns the best point."""
 
     def evaluate(x):
         g, J = jac_g(x, p)
@@ -80,6 +83,8 @@ def project(x: np.ndarray, p: np.ndarray, jac_g: ca.Function, lbx: np.ndarray, u
         g_t, J_t, viol_t = evaluate(trial)
         if viol_t < viol:
             x, g, J, viol, eps = trial, g_t, J_t, viol_t, max(eps / 10, 1e-12)
+        elif viol <= enough:
+            break
         else:
             eps *= 100
     return Polish(x, viol, steps) if viol < best.violation else best

@@ -50,6 +50,7 @@ _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # default pushes (1e-3) a solution moves off its active constraints. The 20 chapter 5 study
 # solutions, each re-solved from itself (GraspProblem.solve): 16 stop at iteration 0, the other
 # four in 50-70 (248 iterations in all); from the primal point alone 4236 (lateral J4: 1721).
+# With the present formulation: 13 at iteration 0, 433 iterations for the 20 (GraspProblem).
 WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
               "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
               "warm_start_mult_bound_push": 1e-9}
@@ -366,8 +367,8 @@ class MathematicalProgram:
             opts = options
             tol = float(opts.get("constr_viol_tol", opts.get("ipopt.constr_viol_tol", CONSTR_VIOL_TOL)))
             # polished to 1e-11 where Newton steps get there (re-simulations of the optimal torques
-            # amplify the residuals left), accepted at ``tol``
-            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg, tol=min(tol, 1e-11))
+            # amplify the residuals left), accepted at ``tol``, and no longer tried once below it
+            polished = project(x, p, self._jac_g(), lbx, ubx, lbg, ubg, tol=min(tol, 1e-11), enough=tol)
             if polished.steps:
                 x = polished.x
                 status += f", polished in {polished.steps} Newton step{'s' * (polished.steps > 1)}"

@@ -237,6 +237,29 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
 
 
 @pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"])
+def test_no_contact_point_bound_touches_the_digit_cylinder(name, tip_pinch):
+    """A bound rho_y >= -r on a point of the circle rho_x^2 + rho_y^2 = r^2 touches it at the
+    pulp's centre, where its gradient is parallel to the digit surface row's: the active
+    rows are dependent there, and the barrier kept the hard tip pinch's contact points 3 mm
+    off the pulp. Every finite radial bound must cut the cylinder (|bound| < r); the ones
+    left out are implied by it: the J0 solution's points lie in the scenario's area."""
+    problem = tip_pinch[0] if name == "tip_pinch_hard" else load(name).problem()
+    prog = problem.program
+    block = next(b for b in prog._vars if b.name == "rho")
+    lb, ub = (bounds.reshape(3, problem.nc).T for bounds in (block.lb, block.ub))  # column-major
+    for c, spec in enumerate(problem.scenario.contacts):
+        r = problem.model.body(spec.body).cylinder[0]
+        for bound in np.concatenate([lb[c, :2], ub[c, :2]]):
+            assert not np.isfinite(bound) or abs(bound) < r * (1 - 1e-6), (spec.body, bound, r)
+        assert np.isfinite(lb[c, 2]) and np.isfinite(ub[c, 2])  # the axial extent stays
+    if name == "tip_pinch_hard":
+        rho = tip_pinch[1].variables["rho"]
+        lower = np.array([c.rho_lower for c in problem.scenario.contacts])
+        upper = np.array([c.rho_upper for c in problem.scenario.contacts])
+        assert np.all(rho >= lower - 1e-9) and np.all(rho <= upper + 1e-9), rho
+
+
+@pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"])
 def test_every_constraint_row_acts_on_a_free_variable(name, tip_pinch):
     """IPOPT removes the variables fixed by their bounds (the start posture): a row on those
     alone would be a zero row of its Jacobian and make every KKT matrix singular (a finger
@@ -285,3 +308,28 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     calls.clear()
     assert not problem.solve("J0", options={"max_iter": 7}).success
     assert len(calls) == 1 and calls[0]["max_iter"] == 7
+
+
+def test_attempts_after_a_restart_keep_the_scaling_of_the_solution(tip_pinch, monkeypatch):
+    """From a solution of the same objective every attempt (the restart from its
+    multipliers, then the usual two) solves the problem with the weights the solution was
+    found with, not with 1 / J at the solution: J1 = 9e-22 at the soft tip pinch's X1 made
+    that 1e12, and IPOPT did not converge again in 3600 iterations."""
+    problem, sol0 = tip_pinch
+    scaled = np.array([0.0, 0.0, 0.0, 7.0, 0.0])
+    start = dataclasses.replace(sol0, objective="J3", multipliers={
+        **sol0.multipliers, "weights": np.eye(5)[3], "scaled_weights": scaled})
+    real, weights = problem.program.solve, []
+
+    def failing(solver="ipopt", options=None, initial_guess=None, verbose=False, initial_duals=None):
+        weights.append(problem.program.parameter_values().copy())
+        result = real(solver=solver, options={**options, "max_iter": 1}, initial_guess=initial_guess,
+                      initial_duals=initial_duals)
+        result.success = False
+        return result
+
+    monkeypatch.setattr(problem.program, "solve", failing)
+    sol = problem.solve("J3", initial_guess=start)
+    assert not sol.success and len(weights) == 3
+    for w in weights:
+        np.testing.assert_array_equal(w, scaled)

@@ -25,6 +25,29 @@ def test_projection_onto_a_circle_converges_quadratically_to_the_nearest_point()
     assert np.allclose(out.x, [0.6, 0.8], atol=1e-12)
 
 
+def test_a_stalled_projection_stops_once_below_enough():
+    """A row whose Newton steps cannot lower its violation (here: a Jacobian of the wrong
+    sign, as rounding does at 1e-10 on the grasping OCP): below ``enough`` the first step
+    that fails ends the projection with the start; without it the damped retries run to
+    ``max_steps``."""
+    x = ca.SX.sym("x", 1)
+    wrong = ca.Function("jac_g", [x, ca.SX.sym("p", 0)], [x - 1.0, ca.DM([[-1.0]])])
+    calls = []
+
+    def jac_g(x, p):
+        calls.append(1)
+        return wrong(x, p)
+
+    args = (np.zeros(0), jac_g, -np.inf * np.ones(1), np.inf * np.ones(1), np.zeros(1), np.zeros(1))
+    start = np.array([1.0 + 5e-10])
+    stalled = project(start, *args, tol=1e-11, enough=1e-9)
+    assert stalled.steps == 0 and stalled.x[0] == start[0] and abs(stalled.violation - 5e-10) < 1e-15
+    assert len(calls) == 3  # the start (as given and clipped) and one trial
+    calls.clear()
+    assert project(start, *args, tol=1e-11).x[0] == start[0]
+    assert len(calls) == 2 + 12
+
+
 def test_projection_holds_a_violated_inequality_and_a_variable_bound():
     jac_g = _circle_problem()
     # x[1] = 0.49 violates x[1] >= 0.5; x[0] is beyond its upper bound 0.85 and clipped

@@ -183,7 +183,7 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
 
 def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Path | None = None) -> dict:
     """Solve time per scenario and objective (IPOPT; J1-J4 warm-started from J0), median over
-    ``repeats``, and the IPOPT/SQP time ratio on each scenario's J0 problem. With
+    ``repeats``, and the IPOPT/SQP ratio of the time per iteration on each scenario's J0 problem. With
     ``dmocc --compile bench grasp`` the derivative kernels are compiled (and cached) first."""
     from dmocc.compiled import compiler
     from dmocc.grasp import OBJECTIVES
@@ -216,15 +216,21 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
         print(f"  {name:16s} problem built in {build:.1f} s, solver (derivatives) in {entry['solver_build_s']:.1f} s",
               flush=True)
         if sqp:
-            # SQP iterations cost far more than IPOPT's here (each QP is solved by ProxQP from
-            # scratch); 30 iterations bound the benchmark's time, and the status says if it converged
-            sol = problem.solve("J0", solver="sqp", options={"max_iter": 30})
+            # The SQP does not converge on the grasping OCP: its QPs are indefinite (sqpmethod
+            # reports it from the second iteration), and ProxQP's solves of them grow from 0.25 s
+            # to minutes (tip pinch J0: 4 iterations in 6 s, 5 in 122 s, 6 in 207 s; palmar pinch
+            # 4 in 270 s, its violation growing to 1e7). Two iterations bound the benchmark; the
+            # ratio compares the time per iteration, and the violation after them is printed.
+            sol = problem.solve("J0", solver="sqp", options={"max_iter": 2})
+            ipopt = entry["ipopt"]["J0"]
+            per_it_ipopt = ipopt["median_s"] / max(ipopt["iterations"], 1)
+            per_it_sqp = sol.solve_time / max(sol.iterations, 1)
+            ratio = per_it_ipopt / per_it_sqp if per_it_sqp > 0 else float("nan")
             entry["sqp_J0"] = {"time_s": sol.solve_time, "iterations": sol.iterations, "success": sol.success,
-                               "status": sol.status}
-            ratio = entry["ipopt"]["J0"]["median_s"] / sol.solve_time if sol.solve_time > 0 else float("nan")
-            entry["ipopt_over_sqp_J0"] = ratio
-            print(f"  {name:16s} J0 sqp   {sol.solve_time:7.2f} s  {sol.iterations:5d} it  {sol.status}; "
-                  f"time ratio ipopt/sqp = {ratio:.3f}", flush=True)
+                               "status": sol.status, "max_violation": sol.max_violation}
+            entry["ipopt_over_sqp_J0_per_iteration"] = ratio
+            print(f"  {name:16s} J0 sqp   {sol.solve_time:7.2f} s  {sol.iterations:5d} it  {sol.status}, "
+                  f"violation {sol.max_violation:.1e}; time per iteration ipopt/sqp = {ratio:.3f}", flush=True)
         entry["total_s"] = time.perf_counter() - t0
         report["scenarios"][name] = entry
     report["total_s"] = time.perf_counter() - t_all

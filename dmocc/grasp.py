@@ -71,7 +71,8 @@ OBJECTIVE_NAMES = {
 # 600; as the first attempt its tip pinch X0 sat near the duration bounds, 0.962 s of 1 s, and
 # J2 from there did not lengthen the motion). From a solution (J1-J4 warm-started from J0):
 # the adaptive rule, with the start pushed at most 1e-6 into its bounds (IPOPT's default 1e-2
-# throws a feasible start 8e-2 off its constraints) and mu from 1e-3; the retry is the
+# throws a feasible start 8e-2 off its constraints; the adaptive rule sets its own barrier
+# parameter: mu_init 1e-4, 1e-3 and IPOPT's 0.1 gave the same 1701 iterations); the retry is the
 # monotone barrier from mu = 1e-4. As the first attempt that one solved all 16 warm starts (at
 # most 795 iterations) but took 90 s for the 16 against 134 s, and 6 of them over 5 s against
 # 3; as the retry it solves the lateral pinch's J4 in 512 iterations, where the adaptive rule
@@ -86,7 +87,7 @@ _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
 # 1e-5, objective change below 1e-8; dmocc.program): the four studies took 1701 iterations
 # against 1869 with the same objective values to three digits (palmar J1 +0.03%); after 1
 # the lateral pinch's J2 and J3 ended 2% above their optima.
-_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "mu_init": 1e-3, "acceptable_iter": 3}
+_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "acceptable_iter": 3}
 _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 1e-4}
 # iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
 # studies), the warm-started ones at most 423 (lateral J2; since the bounds went, 400 for

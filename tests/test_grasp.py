@@ -302,7 +302,7 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     assert sol.success and sol.iterations == 4 and "; retried: " in sol.status
     calls.clear()
     sol = problem.solve("J3", initial_guess=sol0)
-    assert [(c.get("mu_strategy"), c["mu_init"]) for c in calls] == [(None, 1e-3), ("monotone", 1e-4)]
+    assert [(c.get("mu_strategy"), c.get("mu_init")) for c in calls] == [(None, None), ("monotone", 1e-4)]
     assert calls[0]["max_iter"] == 600 and calls[1]["bound_push"] == 1e-6 and "max_iter" not in calls[1]
     assert sol.iterations == 4 and "; retried: " in sol.status
     calls.clear()

@@ -762,20 +762,20 @@ class GraspProblem:
             for i, name in enumerate(OBJECTIVES[1:], start=1):
                 if w[i] != 0:
                     w[i] /= max(at_guess[name], 1e-12)
+        self.program.set_parameter(self.weights, w)
         user = dict(options or {})
-        attempts = [(user, w, None)]  # (options, scaled weights, initial multipliers)
+        attempts = [(user, None)]  # (options, initial multipliers)
         if solver == "ipopt":
             first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
                              else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
-            attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, w, None), ({**second, **user}, w, None)]
-            if duals is not None:  # with the weights the multipliers belong to
+            attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, None), ({**second, **user}, None)]
+            if duals is not None:
                 restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}
-                attempts.insert(0, (restart, duals[2], duals[:2]))
+                attempts.insert(0, (restart, duals[:2]))
             if "max_iter" in user:  # a cap the user asked for is a cap: one attempt
                 attempts = attempts[:1]
         iterations, seconds, statuses = 0, 0.0, []
-        for a, (opts, weights, start_duals) in enumerate(attempts):
-            self.program.set_parameter(self.weights, weights)
+        for a, (opts, start_duals) in enumerate(attempts):
             key = (solver, repr(sorted(opts.items())), verbose, start_duals is None)
             if key not in self.solver_build_time:
                 self.solver_build_time[key] = self.program.prepare(solver, opts, verbose, start_duals is not None)
@@ -791,7 +791,7 @@ class GraspProblem:
         result.iterations, result.solve_time = iterations, seconds
         result.status = "; retried: ".join(statuses)
         return GraspSolution.from_result(self, objective, result, multipliers={
-            "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": weights})
+            "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w})
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
         """``(lam_x, lam_g, scaled weights)`` of ``start`` when it is a successful solution of

@@ -163,7 +163,7 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            "sin(alpha) / h, the same as a step of 180 deg - alpha: beyond 90 deg the nodes no longer resolve "
            "the motion between them. With the thesis' node counts the fast parts of a motion can take such "
            "steps: the forearm's pronation while reaching, and the object under objectives that leave its "
-           "motion free (J2 on torque changes, J4 on the closure posture). "
+           "motion free (J2 on torque changes, J3 on the normal forces, J4 on the closure posture). "
            + (f"Beyond 90 deg here: {', '.join(aliased)}." if aliased else "None beyond 90 deg here.")]
     md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
            "|---|---|---|---|---|---|"]

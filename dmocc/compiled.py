@@ -2,10 +2,11 @@
 
 CasADi runs an SX function on its virtual machine (about 10 ns per instruction
 here); the same function as C compiled by gcc runs several times faster. The
-kernels of :mod:`dmocc.derivatives` are compiled once per machine: the shared
-library is named by a digest of the function, the CasADi version, the compiler's
-``--version`` line and the flags, kept in ``$DMOCC_CACHE`` (default ``~/.cache/dmocc``) and loaded with
-``casadi.external`` on later runs. Compiling is opt-in (``DMOCC_COMPILE=1``, or
+kernels of :mod:`dmocc.derivatives` are compiled once per machine, for its
+processor (``-march=native``): the shared library is named by a digest of the
+function, the CasADi version, the compiler's ``--version`` line, the processor
+and the flags, kept in ``$DMOCC_CACHE`` (default ``~/.cache/dmocc``) and loaded
+with ``casadi.external`` on later runs. Compiling is opt-in (``DMOCC_COMPILE=1``, or
 ``--compile`` on the command line): gcc needs minutes for the tip pinch's kernels
 (about 1.3 million instructions; once per machine and scenario structure), which
 pays off for studies and sweeps, not for a first look. Without it CasADi's virtual
@@ -17,6 +18,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -28,7 +30,11 @@ from typing import Callable
 
 import casadi as ca
 
-FLAGS = ("-O1", "-fPIC", "-shared")
+# -O1: gcc's -O2 took 5 min on the largest kernel (the hand's DEL rows with contacts, 5 MB of C)
+# against 1 min, and evaluated it in 0.20 ms against 0.22 ms; -march=native took it to 0.15 ms
+# at the same compile time (-O3 -march=native: 7 min, 0.25 ms). The libraries are built on the
+# machine that runs them, and named by the processor too (``_compiler_identity``).
+FLAGS = ("-O1", "-march=native", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:
@@ -73,9 +79,13 @@ def compile_functions(specs: list[tuple[str, str, Callable[[], ca.Function]]], p
 
 @functools.lru_cache(maxsize=None)
 def _compiler_identity(cc: str) -> str:
-    """The first line of ``cc --version`` (a new compiler gets new libraries)."""
+    """The first line of ``cc --version`` and the processor ``-march=native`` stands for there
+    (a new compiler, or a cache shared with another processor, gets new libraries)."""
     out = subprocess.run([cc, "--version"], capture_output=True, text=True)
-    return (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else cc
+    version = (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else cc
+    probe = subprocess.run([cc, "-march=native", "-###", "-E", "-"], input="", capture_output=True, text=True)
+    target = sorted(set(re.findall(r'-march=(?!native)[\w.-]+|-target-cpu"? "?[\w.-]+', probe.stderr)))
+    return " ".join([version, *target])
 
 
 def _compile(cc: str, f: ca.Function, path: Path) -> None:

@@ -87,8 +87,18 @@ _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
 # 1e-5, objective change below 1e-8; dmocc.program): the four studies took 1701 iterations
 # against 1869 with the same objective values to three digits (palmar J1 +0.03%); after 1
 # the lateral pinch's J2 and J3 ended 2% above their optima.
-_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "acceptable_iter": 3}
-_FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "mu_strategy": "monotone", "mu_init": 1e-4}
+# The constraint multipliers take the step that least increases the dual infeasibility
+# ("safer-min-dual-infeas"), not the primal step (IPOPT's default), so that they follow the
+# new objective's optimum instead of lagging behind the primal iterates: the 16 warm starts
+# took 1061 iterations against 1511 (the four studies 1251 against 1701; the lateral pinch's
+# J4 128 against 321, the palmar pinch's J2 194 against 243 and J3 115 against 170), every
+# objective value the same or lower (the soft tip pinch's J2 0.157 against 0.423, the lateral
+# pinch's J2 8.4e-6 against 1.5e-5). "full" took the lateral J4 to 1030 iterations, and
+# "primal-and-full" the palmar J2 to 294.
+_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "acceptable_iter": 3,
+                  "alpha_for_y": "safer-min-dual-infeas"}
+# the retry as measured above: the primal step for the multipliers
+_FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "alpha_for_y": "primal", "mu_strategy": "monotone", "mu_init": 1e-4}
 # iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
 # studies), the warm-started ones at most 423 (lateral J2; since the bounds went, 400 for
 # lateral J4); beyond that IPOPT was crawling

@@ -283,8 +283,9 @@ def test_every_constraint_row_acts_on_a_free_variable(name, tip_pinch):
 def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinch, monkeypatch):
     """GraspProblem.solve: J0 from the kinematic guess first with the monotone barrier, capped
     at 600 iterations; on failure once more with the adaptive rule, and the result counts
-    both attempts. From a solution: first the adaptive rule, then the monotone barrier
-    from mu = 1e-4. A cap the user sets is not retried."""
+    both attempts. From a solution: first the adaptive rule with the multipliers' own step
+    rule, then the monotone barrier from mu = 1e-4 with IPOPT's primal step for them. A cap
+    the user sets is not retried."""
     problem, sol0 = tip_pinch
     real, calls = problem.program.solve, []
 
@@ -303,6 +304,7 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     calls.clear()
     sol = problem.solve("J3", initial_guess=sol0)
     assert [(c.get("mu_strategy"), c.get("mu_init")) for c in calls] == [(None, None), ("monotone", 1e-4)]
+    assert [c["alpha_for_y"] for c in calls] == ["safer-min-dual-infeas", "primal"]
     assert calls[0]["max_iter"] == 600 and calls[1]["bound_push"] == 1e-6 and "max_iter" not in calls[1]
     assert sol.iterations == 4 and "; retried: " in sol.status
     calls.clear()

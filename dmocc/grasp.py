@@ -92,9 +92,10 @@ _FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
 # new objective's optimum instead of lagging behind the primal iterates: the 16 warm starts
 # took 1061 iterations against 1511 (the four studies 1251 against 1701; the lateral pinch's
 # J4 128 against 321, the palmar pinch's J2 194 against 243 and J3 115 against 170), every
-# objective value the same or lower (the soft tip pinch's J2 0.157 against 0.423, the lateral
-# pinch's J2 8.4e-6 against 1.5e-5). "full" took the lateral J4 to 1030 iterations, and
-# "primal-and-full" the palmar J2 to 294.
+# objective value the same to four digits or lower (the soft tip pinch's J2 0.157 against
+# 0.423, the lateral pinch's J2 8.4e-6 against 1.5e-5). "full" took the lateral J4 to 1030
+# iterations, and "primal-and-full" the palmar J2 to 294; on the J0s (from the kinematic
+# guess) this rule took 37-313 iterations against 24-80.
 _FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "acceptable_iter": 3,
                   "alpha_for_y": "safer-min-dual-infeas"}
 # the retry as measured above: the primal step for the multipliers

@@ -37,6 +37,13 @@ import casadi as ca
 FLAGS = ("-O1", "-march=native", "-fPIC", "-shared")
 
 
+@functools.lru_cache(maxsize=None)
+def _flags(cc: str) -> tuple[str, ...]:
+    """``FLAGS``, without ``-march=native`` where the compiler does not take it."""
+    probe = subprocess.run([cc, "-march=native", "-E", "-"], input="", capture_output=True, text=True)
+    return FLAGS if probe.returncode == 0 else tuple(f for f in FLAGS if f != "-march=native")
+
+
 def cache_dir() -> Path:
     return Path(os.environ.get("DMOCC_CACHE", Path.home() / ".cache" / "dmocc")) / "kernels"
 
@@ -62,7 +69,7 @@ def compile_functions(specs: list[tuple[str, str, Callable[[], ca.Function]]], p
         return {name: build() for name, _, build in specs}
     folder = cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
-    tag = hashlib.sha1((ca.__version__ + _compiler_identity(cc) + " ".join(FLAGS)).encode()).hexdigest()[:6]
+    tag = hashlib.sha1((ca.__version__ + _compiler_identity(cc) + " ".join(_flags(cc))).encode()).hexdigest()[:6]
     paths = {name: folder / f"{name}_{digest[:16]}_{tag}.so" for name, digest, _ in specs}
     todo = [(build(), paths[name]) for name, _, build in specs if not paths[name].exists()]
     if todo:
@@ -95,7 +102,7 @@ def _compile(cc: str, f: ca.Function, path: Path) -> None:
         cg.add(f)
         cg.generate(tmp + os.sep)
         lib = Path(tmp) / path.name
-        run = subprocess.run([cc, *FLAGS, str(src), "-o", str(lib), "-lm"], capture_output=True, text=True)
+        run = subprocess.run([cc, *_flags(cc), str(src), "-o", str(lib), "-lm"], capture_output=True, text=True)
         if run.returncode != 0:
             raise RuntimeError(f"compiling the kernel {f.name()} failed:\n{run.stderr[-2000:]}")
         os.replace(lib, path)  # atomic: a parallel run sees the whole library or none

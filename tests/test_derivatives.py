@@ -152,3 +152,18 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     _pendulum(True)._derivative_options()  # another compiler builds its own libraries
     assert "compiling 2 derivative kernels" in capsys.readouterr().err
     assert len(list((tmp_path / "kernels").glob("*.so"))) == 4
+
+
+def test_a_compiler_without_march_native_builds_without_it(tmp_path):
+    """dmocc.compiled: the kernels are built for the processor (-march=native) by compilers
+    that take the flag, and without it by one that refuses it."""
+    from dmocc.compiled import FLAGS, _flags
+
+    refuses = tmp_path / "cc"
+    refuses.write_text('#!/bin/sh\nfor a in "$@"; do [ "$a" = -march=native ] && exit 1; done\nexit 0\n')
+    refuses.chmod(0o755)
+    assert _flags(str(refuses)) == tuple(f for f in FLAGS if f != "-march=native")
+    takes = tmp_path / "cc_native"
+    takes.write_text("#!/bin/sh\nexit 0\n")
+    takes.chmod(0o755)
+    assert "-march=native" in _flags(str(takes))

@@ -38,10 +38,18 @@ FLAGS = ("-O1", "-march=native", "-fPIC", "-shared")
 
 
 @functools.lru_cache(maxsize=None)
+def _native_target(cc: str) -> str | None:
+    """What ``-march=native`` stands for with this compiler (``-march=znver3``; gcc and
+    clang print it for ``-### -E -``), or None where the compiler does not take the flag."""
+    probe = subprocess.run([cc, "-march=native", "-###", "-E", "-"], input="", capture_output=True, text=True)
+    if probe.returncode != 0:
+        return None
+    return " ".join(sorted(set(re.findall(r'-march=(?!native)[\w.-]+|-target-cpu"? "?[\w.-]+', probe.stderr))))
+
+
 def _flags(cc: str) -> tuple[str, ...]:
     """``FLAGS``, without ``-march=native`` where the compiler does not take it."""
-    probe = subprocess.run([cc, "-march=native", "-E", "-"], input="", capture_output=True, text=True)
-    return FLAGS if probe.returncode == 0 else tuple(f for f in FLAGS if f != "-march=native")
+    return FLAGS if _native_target(cc) is not None else tuple(f for f in FLAGS if f != "-march=native")
 
 
 def cache_dir() -> Path:
@@ -90,9 +98,7 @@ def _compiler_identity(cc: str) -> str:
     (a new compiler, or a cache shared with another processor, gets new libraries)."""
     out = subprocess.run([cc, "--version"], capture_output=True, text=True)
     version = (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else cc
-    probe = subprocess.run([cc, "-march=native", "-###", "-E", "-"], input="", capture_output=True, text=True)
-    target = sorted(set(re.findall(r'-march=(?!native)[\w.-]+|-target-cpu"? "?[\w.-]+', probe.stderr)))
-    return " ".join([version, *target])
+    return f"{version} {_native_target(cc) or ''}".strip()
 
 
 def _compile(cc: str, f: ca.Function, path: Path) -> None:

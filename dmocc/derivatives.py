@@ -6,15 +6,17 @@ graph, CasADi forms the Hessian of the Lagrangian over the whole graph: for the
 tip pinch 7 million instructions, 20 s to form and 68 ms to evaluate. Here the
 derivatives are formed once per function instead, on its own arguments, and
 assembled by one constant sparse map from the kernels' values (a few small
-kernels, many calls):
+kernels, many calls), and so are the constraints themselves:
 
+    g     = g_plain + sum_e  E_e  f(a_e)
     jac_g = J_plain + sum_e  E_e  J_f(a_e)      A_e
     H     = H_plain + sum_e  A_e^T  H_f(a_e, E_e^T lam_g)  A_e
 
 for each call ``e`` of a function ``f`` with arguments ``a_e = A_e x + b_e`` (affine in
-the variables ``x``, checked), rows placed by ``E_e``; ``J_f`` and
+the variables ``x``, checked), rows placed by ``E_e``; ``f``, ``J_f`` and
 ``H_f = d^2 (l^T f) / da^2`` are formed once. The rest of the program (costs and
-constraints given as expressions) keeps CasADi's own derivatives (``*_plain``).
+constraints given as expressions) is three more kernels (``*_plain``), formed by
+CasADi from its expressions.
 The kernels are compiled to machine code when a C compiler is found
 (:func:`dmocc.compiled.compile_functions`, cached on disk), else run on CasADi's
 virtual machine; both give the same numbers.
@@ -31,19 +33,17 @@ import numpy as np
 from dmocc.compiled import compile_functions
 
 
-def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: list, constraints: list,
-                           g_fn: ca.Function) -> dict[str, ca.Function]:
-    """The ``ca.nlpsol`` derivative options by plugin (see the module docstring): for IPOPT
-    ``{"hess_lag": upper triangle, "jac_g": ...}``, for sqpmethod ``{"hess_lag": whole,
-    "jac_fg": ...}``."""
+def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: list, constraints: list
+                           ) -> dict:
+    """The constraints ``g(x, p)`` assembled the same way (``"g"``), and the ``ca.nlpsol``
+    derivative options by plugin (see the module docstring): for IPOPT ``{"hess_lag": upper
+    triangle, "jac_g": ...}``, for sqpmethod ``{"hess_lag": whole, "jac_fg": ...}``."""
     ng = sum(c.size for c in constraints)
     xp = ca.vertcat(x, p)
     plain = [ca.SX.zeros(c.size) if c.call else blk for c, blk in zip(constraints, g_blocks)]
     g_plain = ca.vertcat(*plain) if plain else ca.SX(0, 1)
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", ng)
     lagrangian = lam_f * f + ca.dot(lam_g, g_plain)
-    hess_plain = ca.Function("hess_plain", [x, p, lam_f, lam_g], [ca.hessian(lagrangian, x)[0]])
-    jac_plain = ca.Function("jac_plain", [x, p], [ca.jacobian(g_plain, x)])
 
     functions: dict[str, ca.Function] = {}
     calls: dict[str, list] = {}
@@ -63,48 +63,63 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
         b_num = ca.evalf(ca.substitute(a, x, ca.DM.zeros(x.shape)))
         calls.setdefault(key, []).append((A_num, b_num, c.offset, c.size))
 
-    specs = []
+    # the rest of the program (costs, constraints given as expressions): its value, Jacobian
+    # and Hessian as three more kernels, named by a digest of what they are formed from
+    plain_build = functools.lru_cache(maxsize=1)(lambda: (
+        ca.Function("g_plain", [x, p], [g_plain]),
+        ca.Function("jac_plain", [x, p], [ca.jacobian(g_plain, x)]),
+        ca.Function("hess_plain", [x, p, lam_f, lam_g], [ca.hessian(lagrangian, x)[0]])))
+    plain_digest = hashlib.sha1(ca.Function("plain", [x, p], [f, g_plain]).serialize().encode()).hexdigest()
+    specs = [(f"{part}_plain", plain_digest, lambda i=i: plain_build()[i])
+             for i, part in enumerate(("g", "jac", "hess"))]
     for key, fn in functions.items():
         digest = hashlib.sha1(fn.serialize().encode()).hexdigest()
         build = functools.lru_cache(maxsize=1)(lambda fn=fn: _kernels(fn))
-        specs += [(f"{key}_hess", digest, lambda b=build: b()[0]), (f"{key}_jac", digest, lambda b=build: b()[1])]
+        specs += [(f"{key}_{part}", digest, lambda b=build, i=i: b()[i])
+                  for i, part in enumerate(("hess", "jac", "value"))]
     compiled = compile_functions(specs)
     X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
     LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
-    h_plain, j_plain = hess_plain(X, P, LF, LG), jac_plain(X, P)
+    hess_plain, jac_plain, g_plain_fn = compiled["hess_plain"], compiled["jac_plain"], compiled["g_plain"]
     hess = _Scatter(x.shape[0], x.shape[0], upper=True)
     jac = _Scatter(ng, x.shape[0])
-    hess.add_matrix(hess_plain.sparsity_out(0), h_plain)
-    jac.add_matrix(jac_plain.sparsity_out(0), j_plain)
+    value = _Scatter(ng, 1)
+    hess.add_matrix(hess_plain.sparsity_out(0), hess_plain(X, P, LF, LG))
+    jac.add_matrix(jac_plain.sparsity_out(0), jac_plain(X, P))
+    value.add_matrix(g_plain_fn.sparsity_out(0), g_plain_fn(X, P))
     for key, items in calls.items():
         fn = functions[key]
-        hess_k, jac_k = compiled[key + "_hess"], compiled[key + "_jac"]
+        hess_k, jac_k, value_k = compiled[key + "_hess"], compiled[key + "_jac"], compiled[key + "_value"]
         m, na, nout = len(items), hess_k.size1_in(0), fn.size1_out(0)
         A_all = ca.DM(ca.vertcat(*[A for A, _, _, _ in items]))
         b_all = np.concatenate([np.asarray(b).ravel() for _, b, _, _ in items])
         args = ca.reshape(ca.mtimes(A_all, X) + b_all, na, m)
         rows = np.concatenate([np.arange(o, o + s) for _, _, o, s in items])
         lams = ca.reshape(LG[rows.tolist()], nout, m)
-        h_all, j_all = hess_k.map(m)(args, lams), jac_k.map(m)(args)
+        h_all, j_all, v_all = hess_k.map(m)(args, lams), jac_k.map(m)(args), value_k.map(m)(args)
         sp_h, sp_j = hess_k.sparsity_out(0), jac_k.sparsity_out(0)
-        h_base, j_base = hess.add_values(h_all), jac.add_values(j_all)
+        h_base, j_base, v_base = hess.add_values(h_all), jac.add_values(j_all), value.add_values(ca.densify(v_all))
         for e, (A, _, offset, _) in enumerate(items):
+            placed = {i: [(offset + i, 1.0)] for i in range(nout)}
             A = _rows(A)
             hess.scatter(sp_h, h_base + e * sp_h.nnz(), A, A)
-            jac.scatter(sp_j, j_base + e * sp_j.nnz(), {i: [(offset + i, 1.0)] for i in range(nout)}, A)
-    H, J = hess.assemble(), jac.assemble()
+            jac.scatter(sp_j, j_base + e * sp_j.nnz(), placed, A)
+            value.scatter(ca.Sparsity.dense(nout, 1), v_base + e * nout, placed, {0: [(0, 1.0)]})
+    H, J, G = hess.assemble(), jac.assemble(), ca.densify(value.assemble())
+    g_fast = ca.Function(f"{name}_g", [X, P], [G], ["x", "p"], ["g"])
     hess_lag = ca.Function(f"{name}_hess_lag", [X, P, LF, LG], [H], ["x", "p", "lam_f", "lam_g"],
                            ["triu_hess_gamma_x_x"])
-    jac_g = ca.Function(f"{name}_jac_g", [X, P], [g_fn(X, P), J], ["x", "p"], ["g", "jac_g_x"])
+    jac_g = ca.Function(f"{name}_jac_g", [X, P], [G, J], ["x", "p"], ["g", "jac_g_x"])
     # CasADi's sqpmethod takes the whole symmetric Hessian, and the objective's value and
     # gradient together with the constraint Jacobian
     hess_full = ca.Function(f"{name}_hess_lag_full", [X, P, LF, LG], [H + ca.triu(H, False).T],
                             ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     fg = ca.Function("fg", [x, p], [f, ca.gradient(f, x)])
     f_val, grad_f = fg(X, P)
-    jac_fg = ca.Function(f"{name}_jac_fg", [X, P], [f_val, grad_f, g_fn(X, P), J], ["x", "p"],
+    jac_fg = ca.Function(f"{name}_jac_fg", [X, P], [f_val, grad_f, G, J], ["x", "p"],
                          ["f", "grad_f_x", "g", "jac_g_x"])
-    return {"ipopt": {"hess_lag": hess_lag, "jac_g": jac_g}, "sqpmethod": {"hess_lag": hess_full, "jac_fg": jac_fg}}
+    return {"g": g_fast, "ipopt": {"hess_lag": hess_lag, "jac_g": jac_g},
+            "sqpmethod": {"hess_lag": hess_full, "jac_fg": jac_fg}}
 
 
 def _rows(A) -> dict[int, list[tuple[int, float]]]:
@@ -171,12 +186,13 @@ class _Scatter:
         return ca.MX(sp, ca.mtimes(S, ca.vertcat(*self.values)))
 
 
-def _kernels(fn: ca.Function) -> tuple[ca.Function, ca.Function]:
-    """``H_f(a, l) = d^2 (l^T f(a)) / da^2`` and ``J_f(a) = df/da`` on the stacked arguments."""
+def _kernels(fn: ca.Function) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """``H_f(a, l) = d^2 (l^T f(a)) / da^2``, ``J_f(a) = df/da`` and ``f(a)`` on the stacked
+    arguments."""
     parts = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
     a = ca.vertcat(*[ca.vec(v) for v in parts])
     out = ca.vec(fn(*parts))
     lam = ca.SX.sym("l", out.shape[0])
     hess = ca.Function(f"{fn.name()}_hess", [a, lam], [ca.hessian(ca.dot(lam, out), a)[0]])
     jac = ca.Function(f"{fn.name()}_jac", [a], [ca.jacobian(out, a)])
-    return hess, jac
+    return hess, jac, ca.Function(f"{fn.name()}_value", [a], [out])

@@ -46,6 +46,9 @@ from dmocc.polish import project
 
 CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# CasADi forms the Lagrangian's gradient by differentiating g, for the parameters' multipliers,
+# which nothing here uses; the compiled kernels that assemble g have no derivatives of their own
+_NO_LAGRANGIAN_GRADIENT = {"calc_lam_p": False, "no_nlp_grad": True}
 # IPOPT from given multipliers: keep the start (and its multipliers) where they are. With its
 # default pushes (1e-3) a solution moves off its active constraints. The 20 chapter 5 study
 # solutions, each re-solved from itself (GraspProblem.solve): 16 stop at iteration 0, the other
@@ -276,19 +279,26 @@ class MathematicalProgram:
         if "derivatives" not in self._solvers:
             from dmocc.derivatives import structured_derivatives
 
-            x, p, f, g, _, g_fn = self._functions()
-            self._solvers["derivatives"] = structured_derivatives(self.name, x, p, f, self._g, self._constraints,
-                                                                  g_fn)
+            x, p, f, _, _, _ = self._functions()
+            self._solvers["derivatives"] = structured_derivatives(self.name, x, p, f, self._g, self._constraints)
         return self._solvers["derivatives"][plugin]
+
+    def _nlp(self) -> dict:
+        """The problem as ``ca.nlpsol`` takes it: the one SX graph, or, with kept calls, the
+        constraints assembled from the calls' kernels (compiled with the derivatives)."""
+        x, p, f, g, _, _ = self._functions()
+        if not self._derivative_options():
+            return {"x": x, "p": p, "f": f, "g": g}
+        X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
+        return {"x": X, "p": P, "f": ca.Function("f", [x, p], [f])(X, P), "g": self._solvers["derivatives"]["g"](X, P)}
 
     def _solver(self, solver: str, options: dict, verbose: bool):
         key = (solver, repr(sorted(options.items())), verbose)
         if key not in self._solvers:
             _one_blas_thread()
-            x, p, f, g, _, _ = self._functions()
-            nlp = {"x": x, "p": p, "f": f, "g": g}
+            nlp = self._nlp()
             if solver == "ipopt":
-                opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False,
+                opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False, **_NO_LAGRANGIAN_GRADIENT,
                         "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": CONSTR_VIOL_TOL,
                         "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive",
                         # stop once the objective has stalled at a near-KKT point (10 iterations,
@@ -307,7 +317,7 @@ class MathematicalProgram:
                 opts.update(self._derivative_options())
                 self._solvers[key] = ca.nlpsol(_fn_name(self.name), "ipopt", nlp, opts)
             elif solver == "sqp":
-                opts = {"qpsol": "proxqp", "print_time": False, "print_header": verbose,
+                opts = {"qpsol": "proxqp", "print_time": False, **_NO_LAGRANGIAN_GRADIENT, "print_header": verbose,
                         "print_iteration": verbose, "print_status": verbose, "max_iter": 500,
                         "tol_pr": 1e-10, "tol_du": 1e-8, "error_on_fail": False,
                         "qpsol_options": {"error_on_fail": False, "print_problem": False,

@@ -60,7 +60,10 @@ def test_assembled_derivatives_equal_casadi_on_the_inlined_graph():
                                    atol=1e-12, rtol=1e-12)
         g_val, jac = d["jac_g"](x, [])
         np.testing.assert_allclose(np.array(jac), np.array(jac_ref(x, [])), atol=1e-12, rtol=1e-12)
-        assert np.allclose(np.array(g_val).ravel(), np.array(prog._functions()[5](x, [])).ravel())
+        g_ref = np.array(prog._functions()[5](x, [])).ravel()  # the one SX graph
+        np.testing.assert_allclose(np.array(g_val).ravel(), g_ref, atol=1e-12, rtol=1e-12)
+        np.testing.assert_allclose(np.array(prog._solvers["derivatives"]["g"](x, [])).ravel(), g_ref,
+                                   atol=1e-12, rtol=1e-12)
 
 
 @pytest.mark.parametrize("solver", ["ipopt", pytest.param("sqp", marks=pytest.mark.slow)])  # SQP: 4 minutes
@@ -137,12 +140,17 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     x, lf, lg = rng.normal(size=2 * N + 2), 0.7, rng.normal(size=N + 3)
     x[-1] = 1.2
     monkeypatch.setenv("DMOCC_COMPILE", "0")
-    vm = _pendulum(True)._derivative_options()
+    prog_vm = _pendulum(True)
+    vm = prog_vm._derivative_options()
     monkeypatch.setenv("DMOCC_COMPILE", "1")
     monkeypatch.setenv("DMOCC_CACHE", str(tmp_path))
-    compiled = _pendulum(True)._derivative_options()
-    assert "compiling 2 derivative kernels" in capsys.readouterr().err
-    assert len(list((tmp_path / "kernels").glob("*.so"))) == 2
+    vm_g = prog_vm._solvers["derivatives"]["g"]
+    prog = _pendulum(True)
+    compiled = prog._derivative_options()
+    # value, Jacobian and Hessian of the DEL function and of the rest of the program
+    assert "compiling 6 derivative kernels" in capsys.readouterr().err
+    assert len(list((tmp_path / "kernels").glob("*.so"))) == 6
+    np.testing.assert_allclose(np.array(prog._solvers["derivatives"]["g"](x, [])), np.array(vm_g(x, [])), atol=1e-13)
     np.testing.assert_allclose(np.array(compiled["hess_lag"](x, [], lf, lg)), np.array(vm["hess_lag"](x, [], lf, lg)),
                                atol=1e-13)
     np.testing.assert_allclose(np.array(compiled["jac_g"](x, [])[1]), np.array(vm["jac_g"](x, [])[1]), atol=1e-13)
@@ -150,8 +158,8 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     assert "compiling" not in capsys.readouterr().err
     monkeypatch.setattr("dmocc.compiled._compiler_identity", lambda cc: "another compiler 1.0")
     _pendulum(True)._derivative_options()  # another compiler builds its own libraries
-    assert "compiling 2 derivative kernels" in capsys.readouterr().err
-    assert len(list((tmp_path / "kernels").glob("*.so"))) == 4
+    assert "compiling 6 derivative kernels" in capsys.readouterr().err
+    assert len(list((tmp_path / "kernels").glob("*.so"))) == 12
 
 
 def test_a_compiler_without_march_native_builds_without_it(tmp_path):

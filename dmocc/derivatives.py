@@ -14,7 +14,8 @@ kernels, many calls), and so are the constraints themselves:
 
 for each call ``e`` of a function ``f`` with arguments ``a_e = A_e x + b_e`` (affine in
 the variables ``x``, checked), rows placed by ``E_e``; ``f``, ``J_f`` and
-``H_f = d^2 (l^T f) / da^2`` are formed once. The rest of the program (costs and
+``H_f = d^2 (l^T f) / da^2`` are formed once. ``f`` is called on the arguments as the
+program wrote them, so ``g`` is the one graph's to the last digit. The rest of the program (costs and
 constraints given as expressions) is three more kernels (``*_plain``), formed by
 CasADi from its expressions.
 The kernels are compiled to machine code when a C compiler is found
@@ -61,7 +62,7 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
                              f"and free of parameters")
         A_num = ca.evalf(A)
         b_num = ca.evalf(ca.substitute(a, x, ca.DM.zeros(x.shape)))
-        calls.setdefault(key, []).append((A_num, b_num, c.offset, c.size))
+        calls.setdefault(key, []).append((A_num, b_num, c.offset, c.size, a))
 
     # the rest of the program (costs, constraints given as expressions): its value, Jacobian
     # and Hessian as three more kernels, named by a digest of what they are formed from
@@ -91,15 +92,18 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
         fn = functions[key]
         hess_k, jac_k, value_k = compiled[key + "_hess"], compiled[key + "_jac"], compiled[key + "_value"]
         m, na, nout = len(items), hess_k.size1_in(0), fn.size1_out(0)
-        A_all = ca.DM(ca.vertcat(*[A for A, _, _, _ in items]))
-        b_all = np.concatenate([np.asarray(b).ravel() for _, b, _, _ in items])
+        A_all = ca.DM(ca.vertcat(*[A for A, _, _, _, _ in items]))
+        b_all = np.concatenate([np.asarray(b).ravel() for _, b, _, _, _ in items])
         args = ca.reshape(ca.mtimes(A_all, X) + b_all, na, m)
-        rows = np.concatenate([np.arange(o, o + s) for _, _, o, s in items])
+        # the arguments of the values as the program wrote them (T[0] / N, not T[0] * (1 / N)),
+        # so that g has the same last digits as the one graph
+        exact = ca.Function(f"{key}_args", [x], [ca.horzcat(*[a for *_, a in items])])(X)
+        rows = np.concatenate([np.arange(o, o + s) for _, _, o, s, _ in items])
         lams = ca.reshape(LG[rows.tolist()], nout, m)
-        h_all, j_all, v_all = hess_k.map(m)(args, lams), jac_k.map(m)(args), value_k.map(m)(args)
+        h_all, j_all, v_all = hess_k.map(m)(args, lams), jac_k.map(m)(args), value_k.map(m)(exact)
         sp_h, sp_j = hess_k.sparsity_out(0), jac_k.sparsity_out(0)
         h_base, j_base, v_base = hess.add_values(h_all), jac.add_values(j_all), value.add_values(ca.densify(v_all))
-        for e, (A, _, offset, _) in enumerate(items):
+        for e, (A, _, offset, _, _) in enumerate(items):
             placed = {i: [(offset + i, 1.0)] for i in range(nout)}
             A = _rows(A)
             hess.scatter(sp_h, h_base + e * sp_h.nnz(), A, A)

@@ -60,10 +60,11 @@ def test_assembled_derivatives_equal_casadi_on_the_inlined_graph():
                                    atol=1e-12, rtol=1e-12)
         g_val, jac = d["jac_g"](x, [])
         np.testing.assert_allclose(np.array(jac), np.array(jac_ref(x, [])), atol=1e-12, rtol=1e-12)
-        g_ref = np.array(prog._functions()[5](x, [])).ravel()  # the one SX graph
-        np.testing.assert_allclose(np.array(g_val).ravel(), g_ref, atol=1e-12, rtol=1e-12)
-        np.testing.assert_allclose(np.array(prog._solvers["derivatives"]["g"](x, [])).ravel(), g_ref,
-                                   atol=1e-12, rtol=1e-12)
+        # the assembled constraints are the one SX graph's to the last digit (IPOPT's path
+        # depends on them): the calls' arguments as written, T / N, not T * (1 / N)
+        g_ref = np.array(prog._functions()[5](x, [])).ravel()
+        np.testing.assert_array_equal(np.array(g_val).ravel(), g_ref)
+        np.testing.assert_array_equal(np.array(prog._solvers["derivatives"]["g"](x, [])).ravel(), g_ref)
 
 
 @pytest.mark.parametrize("solver", ["ipopt", pytest.param("sqp", marks=pytest.mark.slow)])  # SQP: 4 minutes
@@ -150,7 +151,7 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     # value, Jacobian and Hessian of the DEL function and of the rest of the program
     assert "compiling 6 derivative kernels" in capsys.readouterr().err
     assert len(list((tmp_path / "kernels").glob("*.so"))) == 6
-    np.testing.assert_allclose(np.array(prog._solvers["derivatives"]["g"](x, [])), np.array(vm_g(x, [])), atol=1e-13)
+    np.testing.assert_array_equal(np.array(prog._solvers["derivatives"]["g"](x, [])), np.array(vm_g(x, [])))
     np.testing.assert_allclose(np.array(compiled["hess_lag"](x, [], lf, lg)), np.array(vm["hess_lag"](x, [], lf, lg)),
                                atol=1e-13)
     np.testing.assert_allclose(np.array(compiled["jac_g"](x, [])[1]), np.array(vm["jac_g"](x, [])[1]), atol=1e-13)

@@ -15,9 +15,9 @@ kernels, many calls), and so are the constraints themselves:
 for each call ``e`` of a function ``f`` with arguments ``a_e = A_e x + b_e`` (affine in
 the variables ``x``, checked), rows placed by ``E_e``; ``f``, ``J_f`` and
 ``H_f = d^2 (l^T f) / da^2`` are formed once. ``f`` is called on the arguments as the
-program wrote them, so ``g`` is the one graph's to the last digit. The rest of the program (costs and
-constraints given as expressions) is three more kernels (``*_plain``), formed by
-CasADi from its expressions.
+program wrote them, so ``g`` is the one graph's to the last digit. The rest of the
+program (costs and constraints given as expressions) is three more kernels
+(``*_plain``), formed by CasADi from its expressions.
 The kernels are compiled to machine code when a C compiler is found
 (:func:`dmocc.compiled.compile_functions`, cached on disk), else run on CasADi's
 virtual machine; both give the same numbers.
@@ -95,8 +95,9 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
         A_all = ca.DM(ca.vertcat(*[A for A, _, _, _, _ in items]))
         b_all = np.concatenate([np.asarray(b).ravel() for _, b, _, _, _ in items])
         args = ca.reshape(ca.mtimes(A_all, X) + b_all, na, m)
-        # the arguments of the values as the program wrote them (T[0] / N, not T[0] * (1 / N)),
-        # so that g has the same last digits as the one graph
+        # the values take the arguments as the program wrote them (T[0] / N, not T[0] * (1 / N)),
+        # so that g has the one graph's last digits, on which IPOPT's path depends; the
+        # derivatives keep A x + b, as they were measured with
         exact = ca.Function(f"{key}_args", [x], [ca.horzcat(*[a for *_, a in items])])(X)
         rows = np.concatenate([np.arange(o, o + s) for _, _, o, s, _ in items])
         lams = ca.reshape(LG[rows.tolist()], nout, m)

@@ -290,7 +290,8 @@ class MathematicalProgram:
         if not self._derivative_options():
             return {"x": x, "p": p, "f": f, "g": g}
         X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
-        return {"x": X, "p": P, "f": ca.Function("f", [x, p], [f])(X, P), "g": self._solvers["derivatives"]["g"](X, P)}
+        f_fn, g_fn = ca.Function("f", [x, p], [f]), self._solvers["derivatives"]["g"]
+        return {"x": X, "p": P, "f": f_fn(X, P), "g": g_fn(X, P)}
 
     def _solver(self, solver: str, options: dict, verbose: bool):
         key = (solver, repr(sorted(options.items())), verbose)

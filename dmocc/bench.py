@@ -184,12 +184,13 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
 def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Path | None = None) -> dict:
     """Solve time per scenario and objective (IPOPT; J1-J4 warm-started from J0), median over
     ``repeats``, and the IPOPT/SQP ratio of the time per iteration on each scenario's J0 problem. With
-    ``dmocc --compile bench grasp`` the derivative kernels are compiled (and cached) first."""
+    ``dmocc --compile bench grasp`` the kernels (constraints and derivatives) are compiled (and cached) first."""
     from dmocc.compiled import compiler
     from dmocc.grasp import OBJECTIVES
     from dmocc.scenario import available, load
 
-    print(f"  derivative kernels: {'compiled with ' + compiler() if compiler() else 'CasADi virtual machine'}")
+    where = "compiled with " + compiler() if compiler() else "CasADi virtual machine"
+    print(f"  kernels (constraints and derivatives): {where}")
 
     scenarios = scenarios or available()
     report: dict = {"scenarios": {}}

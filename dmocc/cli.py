@@ -234,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Optimal-control simulation of human hand grasping (DMOCC in director coordinates).",
     )
     parser.add_argument("--compile", action="store_true",
-                        help="compile the OCP's derivative kernels with the C compiler, for this machine's processor "
+                        help="compile the OCP's kernels (its constraints and their first and second derivatives) "
+                             "with the C compiler, for this machine's processor "
                              "(-march=native where the compiler takes it; minutes, once per machine "
                              "and scenario structure; cached in ~/.cache/dmocc or $DMOCC_CACHE); the same as "
                              "DMOCC_COMPILE=1")

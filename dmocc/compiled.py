@@ -1,4 +1,4 @@
-"""Derivative kernels compiled to machine code, cached on disk.
+"""The OCP's kernels (constraints and their derivatives) compiled to machine code, cached on disk.
 
 CasADi runs an SX function on its virtual machine (about 10 ns per instruction
 here); the same function as C compiled by gcc runs several times faster. The
@@ -83,7 +83,7 @@ def compile_functions(specs: list[tuple[str, str, Callable[[], ca.Function]]], p
     if todo:
         say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
         size = sum(f.n_instructions() for f, _ in todo)
-        say(f"compiling {len(todo)} derivative kernels ({size / 1e6:.1f} M instructions) with {cc}, once per "
+        say(f"compiling {len(todo)} kernels ({size / 1e6:.1f} M instructions) with {cc}, once per "
             f"machine; cached in {folder}")
         t0 = time.perf_counter()
         with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:

@@ -149,7 +149,7 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     prog = _pendulum(True)
     compiled = prog._derivative_options()
     # value, Jacobian and Hessian of the DEL function and of the rest of the program
-    assert "compiling 6 derivative kernels" in capsys.readouterr().err
+    assert "compiling 6 kernels" in capsys.readouterr().err
     assert len(list((tmp_path / "kernels").glob("*.so"))) == 6
     np.testing.assert_array_equal(np.array(prog._solvers["derivatives"]["g"](x, [])), np.array(vm_g(x, [])))
     np.testing.assert_allclose(np.array(compiled["hess_lag"](x, [], lf, lg)), np.array(vm["hess_lag"](x, [], lf, lg)),
@@ -159,7 +159,7 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     assert "compiling" not in capsys.readouterr().err
     monkeypatch.setattr("dmocc.compiled._compiler_identity", lambda cc: "another compiler 1.0")
     _pendulum(True)._derivative_options()  # another compiler builds its own libraries
-    assert "compiling 6 derivative kernels" in capsys.readouterr().err
+    assert "compiling 6 kernels" in capsys.readouterr().err
     assert len(list((tmp_path / "kernels").glob("*.so"))) == 12
 
 

@@ -69,7 +69,7 @@ def _solve(args: argparse.Namespace) -> int:
         print(f"dmocc: --max-iter must be at least 1, got {args.max_iter}", file=sys.stderr)
         return 2
     try:
-        scenario = load(args.scenario)
+        scenario = load(args.scenario).with_grid(args.grid)
         if args.hand:
             scenario = scenario.with_hand(args.hand)
     except (FileNotFoundError, ValueError) as err:
@@ -83,9 +83,14 @@ def _solve(args: argparse.Namespace) -> int:
     options = None if args.max_iter is None else {"max_iter": args.max_iter}
     solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, options=options,
                              verbose=not args.quiet)
+    from dmocc.audit import audit
+
     solution.info["quality"] = problem.quality_at_closure(solution)
+    solution.audit = audit(solution)
+    solution.info["audit"] = solution.audit.to_dict()
     out = solution.save(args.out)
     print(solution.summary())
+    print(solution.audit.summary())
     print(f"wrote {out}")
     if not solution.success:
         worst = solution.worst_violation()
@@ -96,10 +101,12 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
+    from dmocc.scenario import load
     from dmocc.study import run_study
 
     try:
-        tables = run_study(args.scenario, args.out, solver=args.solver, verbose=args.verbose)
+        tables = run_study(load(args.scenario).with_grid(args.grid), args.out, solver=args.solver,
+                           verbose=args.verbose)
     except (FileNotFoundError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
@@ -107,6 +114,29 @@ def _study(args: argparse.Namespace) -> int:
     print((Path(args.out) / "study.md").read_text())
     if failed:
         print(f"dmocc: objectives {failed} failed to solve", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _audit(args: argparse.Namespace) -> int:
+    from dmocc.audit import audit_path, audit_table, write_audit
+
+    try:
+        reports = audit_path(args.path)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    root = Path(args.path)
+    labelled = [(str(d.relative_to(root)) if d != root else d.name, r) for d, r in reports]
+    for _, r in labelled:
+        print(r.summary())
+    print()
+    print(audit_table(labelled))
+    print(f"wrote {write_audit(labelled, root)}")
+    failing = [label for label, r in labelled if not r.passed]
+    if failing:
+        print(f"dmocc: {len(failing)} of {len(labelled)} solutions fail the audit: {', '.join(failing)}",
+              file=sys.stderr)
         return 1
     return 0
 
@@ -274,6 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "a solution of the same objective also gives its multipliers, and a still "
                                    "optimal one stops at once")
     p.add_argument("--hand", help="override the scenario's hand (bundled name or URDF path)")
+    p.add_argument("--grid", default="resolved", choices=["resolved", "thesis"],
+                   help="node counts: the scenario's resolved default (20 + 20), or thesis table 5.1's "
+                        "(5-7 + 12-15), for comparison with the thesis; dmocc audit says which motions resolve")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"], help="NLP solver (default ipopt)")
     p.add_argument("--quiet", action="store_true", help="do not print the solver's iterations")
     p.add_argument("--max-iter", type=int, metavar="N",
@@ -291,7 +324,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"])
     p.add_argument("--verbose", action="store_true", help="print the solver's iterations")
+    p.add_argument("--grid", default="resolved", choices=["resolved", "thesis"],
+                   help="node counts: the scenario's resolved default, or thesis table 5.1's")
     p.set_defaults(func=_study)
+
+    p = sub.add_parser("audit", help="check solutions as physics, with references the OCP does not use",
+                       description="Audit a solution directory, or every solution below a study directory: "
+                                   "rotation per time step (joints, object), Pinocchio's RNEA against the applied "
+                                   "torques (with the contact forces), an open-loop replay of the reach with "
+                                   "Pinocchio's ABA and scipy's DOP853, the grid-scale oscillation of the "
+                                   "torques, the object's Newton-Euler balance by finite differences. Prints a "
+                                   "verdict per solution and a table, writes audit.json in PATH; exits 1 if any "
+                                   "solution fails. Limits: dmocc.audit.LIMITS.")
+    p.add_argument("path", help="a solution directory (metadata.json) or a study directory")
+    p.set_defaults(func=_audit)
 
     p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",
                        description="For each thumb model (base, variant_1..4, universal; urdf/thumb_*.urdf) and each "

@@ -11,7 +11,7 @@ theta      (N+1, nu)        joint angles (the hand configuration is
                             ``q_n = Phi(theta_n)``, which equals
                             ``Fd(theta_n - theta_ref, q_ref)``, so the increments
                             are ``u_n+1 = theta_n+1 - theta_n``)
-tau        (N, nu)          joint torques, one per interval (N m)
+tau        (N+1, nu)        joint torques at the nodes (N m), linear between them
 T          (2,)             phase durations ``T_k, T_m`` (s)
 q_obj      (N_m, 12)        object configurations at nodes ``k+1..N``
                             (nodes ``0..k`` are fixed by eq. 4.43)
@@ -53,6 +53,13 @@ from hand_models.objects import Box, default_face
 from hand_models.loading import BUNDLED
 
 OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
+# Weight of the smoothing term (the torque rate of every joint over its bound, scaled by its
+# value at the start) in every objective. Without it J0, J1, J3 and J4 leave the torques free
+# between what the nodes need: the tip pinch at N_k = N_m = 20 had torques off the motion's
+# inverse dynamics by up to 97 % of their range (J0) and a replayed reach 470 deg off at
+# closure; with 1e-2 the median error fell to 0.05 % and the replay at half the reach to 1-2 deg
+# (1e-3: the same medians, twice the replay errors).
+SMOOTHING = 1e-2
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
 _CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
 OBJECTIVE_NAMES = {
@@ -139,7 +146,9 @@ class GraspProblem:
         t0 = time.perf_counter()
         self.keep_calls = keep_calls
         self.scenario = sc = scenario
-        self.model = model = load_hand(_hand_source(sc))
+        self.hand_source = _hand_source(sc)
+        self.torques = "nodal"  # node values, linear in between (trapezoidal discrete forces)
+        self.model = model = load_hand(self.hand_source)
         self.obj = object_from_spec(sc.object)
         self.nk, self.nm = sc.nodes_reaching, sc.nodes_manipulation
         self.N = self.nk + self.nm
@@ -154,6 +163,7 @@ class GraspProblem:
                             if model.pin_model.joints[j].nv == 1]
         if len(self.joint_names) != model.nu or model.floating_base:
             raise ValueError(f"scenario {sc.name}: the grasping OCP needs a fixed-base hand with one-DoF joints")
+        self.torque_bounds = np.array([sc.torque_bound(n) for n in self.joint_names])
         self.lower = model.pin_model.lowerPositionLimit.copy()
         self.upper = model.pin_model.upperPositionLimit.copy()
         self.arm = np.array([n.startswith(("forearm", "wrist")) for n in self.joint_names])
@@ -353,7 +363,7 @@ class GraspProblem:
         model, obj, nu, nc = self.model, self.obj, self.model.nu, self.nc
         th = ca.SX.sym("theta", nu)
         q_p, q, q_n = ca.SX.sym("q_prev", model.nq), ca.SX.sym("q", model.nq), ca.SX.sym("q_next", model.nq)
-        tau_p, tau = ca.SX.sym("tau_prev", nu), ca.SX.sym("tau", nu)
+        tau = ca.SX.sym("tau", nu)
         h_p, h = ca.SX.sym("dt_prev"), ca.SX.sym("dt")
         w = ca.SX.sym("impulse_weight")
         lam = ca.SX.sym("lam", self.n_lam)
@@ -372,22 +382,27 @@ class GraspProblem:
         h_avg = (h_p + h) / 2
         # The reduced DEL residual (eq. 4.31) with P = dPhi/dtheta; the midpoint discrete
         # Lagrangian's gradients are written out (constant M, gravity potential linear in q),
-        # and P^T Bt = I turns the discrete forces (eq. 4.30, symmetric split) into torques.
+        # and P^T Bt = I turns the discrete forces into torques. The torques are node values,
+        # linear in time between nodes, and the discrete forces the trapezoidal rule's
+        # (eq. 4.30 with f^-_n = h_n / 2 tau_n, f^+_n = h_n / 2 tau_n+1): node n sees
+        # (h_n-1 + h_n) / 2 tau_n, so every node torque is fixed by the motion. With one torque
+        # per interval and the symmetric split, node n saw (tau_n-1 + tau_n) / 2, and the
+        # alternating sequence tau_n = (-1)^n c was invisible to the DEL but felt by a hand.
         M = ca.DM(model.M)
         grad_v = ca.DM(self._potential_gradient())
         d2 = M @ (q - q_p) / h_p - h_p / 2 * grad_v  # D2 Ld(q_prev, q)
         d1 = -(M @ (q_n - q)) / h - h / 2 * grad_v  # D1 Ld(q, q_next)
-        del_free = P.T @ (d2 + d1) + h_p / 2 * tau_p + h / 2 * tau
+        del_free = P.T @ (d2 + d1) + h_avg * tau
         initial = P.T @ (-(M @ (q_n - q)) / h - h / 2 * grad_v) + h / 2 * tau  # p_0 = 0 (rest)
-        final = P.T @ (M @ (q - q_p) / h - h / 2 * grad_v) + h / 2 * tau_p  # p_N = 0 (rest)
+        final = P.T @ (M @ (q - q_p) / h - h / 2 * grad_v) + h / 2 * tau  # p_N = 0 (rest)
         f = {
             "phi": phi,
-            "del_free": ca.Function("del_free", [q_p, q, q_n, P, tau_p, tau, h_p, h], [del_free / h_avg]),
+            "del_free": ca.Function("del_free", [q_p, q, q_n, P, tau, h_p, h], [del_free / h_avg]),
             "del_contact": ca.Function("del_contact",
-                                       [q_p, q, q_n, P, tau_p, tau, h_p, h, lam, rho, rho_o, o_obj, qo, w],
+                                       [q_p, q, q_n, P, tau, h_p, h, lam, rho, rho_o, o_obj, qo, w],
                                        [(del_free - w * hand_force) / h_avg]),
             "initial": ca.Function("initial", [q, q_n, P, tau, h], [initial / h]),
-            "final": ca.Function("final", [q_p, q, P, tau_p, h, lam, rho, rho_o, o_obj, qo],
+            "final": ca.Function("final", [q_p, q, P, tau, h, lam, rho, rho_o, o_obj, qo],
                                  [(final - h / 2 * hand_force) / h]),
             "obj_del": ca.Function("obj_del", [qo_p, qo, qo_n, h, q, lam, rho, rho_o, o_obj],
                                    [(om.del_residual(qo_p, qo, qo_n, none, none, h, h) - h * obj_force) / h]),
@@ -453,7 +468,7 @@ class GraspProblem:
         nu = self.model.nu
         th_p, th, th_n = (ca.SX.sym(s, nu) for s in ("theta_prev", "theta", "theta_next"))
         (q_p, _), (q, P), (q_n, _) = (F["phi"](t) for t in (th_p, th, th_n))
-        tau_p, tau = ca.SX.sym("tau_prev", nu), ca.SX.sym("tau", nu)
+        tau = ca.SX.sym("tau", nu)
         h_p, h, w = ca.SX.sym("dt_prev"), ca.SX.sym("dt"), ca.SX.sym("impulse_weight")
         lam = ca.SX.sym("lam", self.n_lam)
         rho, rho_o = ca.SX.sym("rho", self.nc, 3), ca.SX.sym("rho_obj", self.nc, 3)
@@ -461,13 +476,13 @@ class GraspProblem:
         qo = ca.SX.sym("qo", 12)
         contact = (lam, rho, rho_o, o_obj, qo)
         return {
-            "del_free": ca.Function("hand_del_free", [th_p, th, th_n, tau_p, tau, h_p, h],
-                                    [F["del_free"](q_p, q, q_n, P, tau_p, tau, h_p, h)]),
-            "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau_p, tau, h_p, h, *contact, w],
-                                       [F["del_contact"](q_p, q, q_n, P, tau_p, tau, h_p, h, *contact, w)]),
+            "del_free": ca.Function("hand_del_free", [th_p, th, th_n, tau, h_p, h],
+                                    [F["del_free"](q_p, q, q_n, P, tau, h_p, h)]),
+            "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau, h_p, h, *contact, w],
+                                       [F["del_contact"](q_p, q, q_n, P, tau, h_p, h, *contact, w)]),
             "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h)]),
-            "final": ca.Function("hand_final", [th_p, th, tau_p, h, *contact],
-                                 [F["final"](q_p, q, P, tau_p, h, *contact)]),
+            "final": ca.Function("hand_final", [th_p, th, tau, h, *contact],
+                                 [F["final"](q_p, q, P, tau, h, *contact)]),
             "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
                                    [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
@@ -483,16 +498,19 @@ class GraspProblem:
         hi_t = np.tile(self.upper, (N + 1, 1))
         lo_t[0] = hi_t[0] = self.theta_start
         theta = prog.new_variables("theta", (N + 1, nu), lo_t, hi_t)
-        tmax = np.array([self._torque_bound(n) for n in self.joint_names])
-        tau = prog.new_variables("tau", (N, nu), -np.tile(tmax, (N, 1)), np.tile(tmax, (N, 1)))
+        tmax = self.torque_bounds
+        tau = prog.new_variables("tau", (N + 1, nu), -np.tile(tmax, (N + 1, 1)), np.tile(tmax, (N + 1, 1)))
         T = prog.new_variables("T", (2,), sc.duration_bounds[0], sc.duration_bounds[1], sc.duration_initial)
         qo_lo, qo_hi = np.full((nm, 12), -3.0), np.full((nm, 12), 3.0)
         lo_final, hi_final = self._final_object_bounds()
         if np.any(np.asarray(lo_final) > np.asarray(hi_final)) or np.any(np.abs(lo_final) > 3.0):
             raise ValueError(f"scenario {sc.name}: the [task] asks for a final object position outside +-3 m")
         qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
+        qo_lo[0] = qo_hi[0] = self.q_obj_start  # node k+1: still on its support (see below)
         q_obj = prog.new_variables("q_obj", (nm, 12), qo_lo, qo_hi)
-        lam = prog.new_variables("lam", (nm + 1, self.n_lam), -50.0, 50.0)
+        lam_lo, lam_hi = np.full((nm + 1, self.n_lam), -50.0), np.full((nm + 1, self.n_lam), 50.0)
+        lam_lo[0] = lam_hi[0] = 0.0  # node k: the contacts close at zero force
+        lam = prog.new_variables("lam", (nm + 1, self.n_lam), lam_lo, lam_hi)
         rho, rho_o = self._contact_point_variables(prog)
         o_obj = prog.new_variables("o_obj", (nc, 3), -1.5, 1.5) if self.rows == 4 else ca.SX(nc, 0)
         weights = prog.new_parameters("weights", (5,), [1.0, 0, 0, 0, 0])
@@ -536,36 +554,36 @@ class GraspProblem:
         add_call(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand", label="node 0")
         for n in range(1, N):
             if n < k:
-                add_call(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1), dt(n)),
+                add_call(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n), dt(n - 1), dt(n)),
                          group="DEL hand", label=f"node {n}")
             else:
                 # trapezoidal rule for the contact impulse: half a step at the closure node
                 weight = dtm / 2 if n == k else dtm
-                add_call(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n - 1), tq(n), dt(n - 1), dt(n),
+                add_call(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n), dt(n - 1), dt(n),
                                                  lm(n), rho, rho_o, o_obj, qo(n), weight),
                          group="DEL hand", label=f"node {n}")
-        add_call(E["final"], args=(th(N - 1), th(N), tq(N - 1), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
+        add_call(E["final"], args=(th(N - 1), th(N), tq(N), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
                  group="final momentum hand", label=f"node {N}")
 
-        # --- object: fixed until closure (eq. 4.43) and at rest there; from the closure node on
-        # it moves under gravity and the contact forces only (its discrete Legendre transform at
-        # node k starts from zero momentum, so the support cannot launch it)
-        prog.add_constraint(F["obj_initial"](qo(k), qo(k + 1), dtm, qs[k], lm(k), rho, rho_o, o_obj),
-                            group="DEL object", label=f"node {k}")
+        # --- object: fixed until closure (eq. 4.43). The contacts close at zero force (lam_k = 0):
+        # the digits arrive at the object without an impact and their forces grow from zero, while
+        # the support carries the object over the first manipulation step (q_k+1 = q_k). From node
+        # k+1 on it moves under gravity and the contact forces only, starting at rest. (With the
+        # contact impulse at node k, the digits struck the object: the hand's velocity reversed in
+        # one step, and the object turned by the step bound in its first step.)
         for n in range(k + 1, N):
             prog.add_constraint(F["obj_del"](qo(n - 1), qo(n), qo(n + 1), dtm, qs[n], lm(n), rho, rho_o, o_obj),
                                 group="DEL object", label=f"node {n}")
         prog.add_constraint(F["obj_final"](qo(N - 1), qo(N), dtm, qs[N], lm(N), rho, rho_o, o_obj),
                             group="final momentum object", label=f"node {N}")
-        for n in range(k + 1, N + 1):
+        for n in range(k + 2, N + 1):
             prog.add_constraint(internal_constraints(qo(n)), group="object internal", label=f"node {n}")
 
         # --- contacts: closed from node k on; forces push and stay in the friction cones
         self._closure_constraints(prog, qs[k], q_ini, rho, rho_o, th(k))
         normal_forces = []
-        for n in range(k, N + 1):
-            if n > k:
-                add_call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
+        for n in range(k + 1, N + 1):
+            add_call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
             fn, cone, tors = F["forces"](qo(n), lm(n), rho_o)
             normal_forces.append(fn)
             prog.add_constraint(fn, -np.inf, 0.0, group="normal force", label=f"node {n}")
@@ -595,23 +613,43 @@ class GraspProblem:
                                     label=f"node {n}")
         self._task_constraints(prog, qo(N))
 
+        # --- resolved motion: at most max_step_rotation per time step, for every joint and the
+        # object. In the midpoint rule on directors a step that turns a body by alpha carries
+        # the momentum sin(alpha) / h, like a step of pi - alpha: large steps are aliases the
+        # optimiser can use (joint steps of 53-160 deg at the thesis' grid without this bound).
+        step = np.radians(sc.max_step_rotation)
+        for n in range(N):
+            prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -step, step, group="joint step",
+                                label=f"step {n}")
+        for n in range(k + 1, N):  # trace(R_n^T R_n+1) = 1 + 2 cos(alpha)
+            a, b = qo(n), qo(n + 1)
+            prog.add_constraint(ca.dot(a[3:12], b[3:12]) - (1.0 + 2.0 * np.cos(step)), 0.0, np.inf,
+                                group="object step", label=f"step {n}")
+
         # --- objectives J1..J4 (eq. 4.47-4.50), weighted by parameters
         j1 = 0.5 * ca.sumsqr(F["centroid"](qs[k], rho) - q_ini[0:3])
         sel = np.where(~self.forearm)[0].tolist()
-        j2 = 0
-        for n in range(N - 1):
-            h = (dt(n) + dt(n + 1)) / 2
-            j2 += 0.5 * ca.sumsqr(tau[n + 1, sel] - tau[n, sel]) / h
+        j2 = 0  # the integral of |d tau / dt|^2 / 2 of the piecewise linear torques
+        for n in range(N):
+            j2 += 0.5 * ca.sumsqr(tau[n + 1, sel] - tau[n, sel]) / dt(n)
         j3 = 0.5 * ca.sumsqr(ca.vertcat(*normal_forces))
         fingers = np.where(~self.arm)[0].tolist()
         mid = (self.upper + self.lower) / 2
         span = self.upper - self.lower
         j4 = 0.5 * ca.sumsqr((theta[k, fingers].T - mid[fingers]) / span[fingers])
         prog.add_cost(weights[0], "J0")
+        # smoothing: the torque rate of every joint relative to its bound, a small term in
+        # every objective (the thesis' objectives leave the motion between the nodes free)
+        rate = 0
+        for n in range(N):
+            rate += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / tmax.reshape(1, -1)) / dt(n)
+        self.smoothing = prog.new_parameters("smoothing", (1,), [0.0])
+        prog.add_cost(self.smoothing * rate, "smoothing")
         for i, (name, expr) in enumerate((("J1", j1), ("J2", j2), ("J3", j3), ("J4", j4))):
             prog.add_cost(weights[i + 1] * expr, name)
         x_all = prog._syms(prog._vars)
         self.objective_function = ca.Function("objectives", [x_all], [ca.vertcat(j1, j2, j3, j4)])
+        self.smoothing_function = ca.Function("smoothing", [x_all], [rate])
 
     def _potential_gradient(self) -> np.ndarray:
         """Gradient of the gravity potential in director coordinates (constant)."""
@@ -619,13 +657,6 @@ class GraspProblem:
         for b in self.model.bodies:
             grad[12 * b.index:12 * b.index + 3] = -b.mass * self.model.gravity
         return grad
-
-    def _torque_bound(self, joint: str) -> float:
-        tb = self.scenario.torque_bounds
-        for prefix in ("forearm", "wrist", "thumb"):
-            if joint.startswith(prefix):
-                return float(tb[prefix])
-        return float(tb["fingers"])
 
     def _final_object_bounds(self):
         """Bounds on the final object configuration (position rows 0-2) from the task."""
@@ -669,8 +700,8 @@ class GraspProblem:
             s = 0.5 - 0.5 * np.cos(np.pi * n / k)
             theta[n] = self.theta_start + s * (th_g - self.theta_start)
         arm_motion = self._manipulation_arm_motion()
-        for j, n in enumerate(range(k + 1, N + 1)):
-            s = 0.5 - 0.5 * np.cos(np.pi * (j + 1) / nm)
+        for j, n in enumerate(range(k + 1, N + 1)):  # from node k+1, when the object leaves its support
+            s = 0.5 - 0.5 * np.cos(np.pi * j / (nm - 1))
             theta[n] = th_g + s * arm_motion
         theta = np.clip(theta, self.lower, self.upper)
         data = model.pin_model.createData()
@@ -683,14 +714,14 @@ class GraspProblem:
             pin.forwardKinematics(model.pin_model, data, theta[n])
             pose = data.oMi[palm] * ref_pose.inverse() * obj_pose0
             q_obj[j] = self.obj.director_q(pose.translation, pose.rotation)
-        tau = np.array([pin.computeGeneralizedGravity(model.pin_model, data, theta[n]) for n in range(N)])
-        tmax = np.array([self._torque_bound(n) for n in self.joint_names])
+        tau = np.array([pin.computeGeneralizedGravity(model.pin_model, data, theta[n]) for n in range(N + 1)])
+        tmax = self.torque_bounds
         tau = np.clip(tau, -0.9 * tmax, 0.9 * tmax)
         lam = np.zeros((nm + 1, self.n_lam))
         weight = -self.obj.mass * model.gravity / self.nc
         squeeze = 2.0 * np.linalg.norm(weight) / max(self.scenario.friction, 0.1)
-        for j in range(nm + 1):
-            qo = self.q_obj_start if j == 0 else q_obj[j - 1]
+        for j in range(1, nm + 1):  # zero at the closure node
+            qo = q_obj[j - 1]
             for c in range(self.nc):
                 n_obj = self.obj.contact_frame(qo, self.closure["rho_obj"][c], self.faces[c])[:, 0]
                 lam[j, self.rows * c:self.rows * c + 3] = weight - squeeze * n_obj
@@ -774,6 +805,9 @@ class GraspProblem:
                 if w[i] != 0:
                     w[i] /= max(at_guess[name], 1e-12)
         self.program.set_parameter(self.weights, w)
+        # the smoothing term is scaled like the objectives (and kept by a restart)
+        smoothing = duals[3] if duals is not None else SMOOTHING / max(float(self.smoothing_function(x0)), 1e-12)
+        self.program.set_parameter(self.smoothing, smoothing)
         user = dict(options or {})
         attempts = [(user, None)]  # (options, initial multipliers)
         if solver == "ipopt":
@@ -802,13 +836,14 @@ class GraspProblem:
         result.iterations, result.solve_time = iterations, seconds
         result.status = "; retried: ".join(statuses)
         return GraspSolution.from_result(self, objective, result, multipliers={
-            "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w})
+            "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w,
+            "smoothing": np.array([smoothing])})
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
-        """``(lam_x, lam_g, scaled weights)`` of ``start`` when it is a successful solution of
+        """``(lam_x, lam_g, scaled weights, smoothing weight)`` of ``start`` when it is a successful solution of
         the objective ``given`` for this scenario (same digest and program size), else None."""
         mult = getattr(start, "multipliers", None) or {}
-        if not (getattr(start, "success", False) and {"lam_x", "lam_g", "weights", "scaled_weights"} <= set(mult)):
+        if not (getattr(start, "success", False) and {"lam_x", "lam_g", "weights", "scaled_weights", "smoothing"} <= set(mult)):
             return None
         if getattr(start, "scenario_digest", None) != self.scenario.digest:
             return None
@@ -816,7 +851,8 @@ class GraspProblem:
             return None
         if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
             return None
-        return mult["lam_x"], mult["lam_g"], np.asarray(mult["scaled_weights"], float)
+        return (mult["lam_x"], mult["lam_g"], np.asarray(mult["scaled_weights"], float),
+                float(np.ravel(mult["smoothing"])[0]))
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
         """J1..J4 (unweighted) at a flat variable vector."""
@@ -866,18 +902,19 @@ class GraspProblem:
         discrete momentum balance and the friction cones, whatever the trajectory and the
         phase durations.
 
-        Summed over the manipulation nodes ``k..N``, the object's DEL equations telescope
-        (it is at rest at ``k`` and at ``N``) to ``sum_n c_n F_n = -m g N_m``, where ``F_n``
-        is the total contact force on the object at node ``n`` and ``c_n`` the impulse weights
-        (1/2 at ``k`` and ``N``, 1 between). Each contact force in its cone is at most
-        ``sqrt(1 + mu^2) |f_n|`` long, so ``sum_c f_nc^2 >= |F_n|^2 / (n_c (1 + mu^2))``, and by
-        Cauchy-Schwarz ``sum_n |F_n|^2 >= (m g N_m)^2 / sum_n c_n^2`` with ``sum_n c_n^2 =
-        N_m - 1/2``. Hence ``J3 >= (m g N_m)^2 / (2 n_c (1 + mu^2) (N_m - 1/2))``: the normal
-        forces of the lightest possible lift, all contacts on their cones and the weight shared
-        evenly over contacts and nodes."""
+        Summed over the nodes ``k+1..N`` where the object is free, its DEL equations telescope
+        (it is at rest between ``k`` and ``k+1`` and at ``N``) to ``sum_n c_n F_n = -m g
+        (N_m - 1/2)``, where ``F_n`` is the total contact force on the object at node ``n`` and
+        ``c_n`` the impulse weights (1 up to ``N - 1``, 1/2 at ``N``; the forces are zero at
+        ``k``). Each contact force in its cone is at most ``sqrt(1 + mu^2) |f_n|`` long, so
+        ``sum_c f_nc^2 >= |F_n|^2 / (n_c (1 + mu^2))``, and by Cauchy-Schwarz ``sum_n |F_n|^2 >=
+        (m g (N_m - 1/2))^2 / sum_n c_n^2`` with ``sum_n c_n^2 = N_m - 3/4``. Hence ``J3 >=
+        (m g (N_m - 1/2))^2 / (2 n_c (1 + mu^2) (N_m - 3/4))``: the normal forces of the lightest
+        possible lift, all contacts on their cones and the weight shared evenly over contacts
+        and nodes."""
         weight = self.obj.mass * float(np.linalg.norm(self.model.gravity))
         mu = self.scenario.friction
-        return (weight * self.nm) ** 2 / (2.0 * self.nc * (1.0 + mu**2) * (self.nm - 0.5))
+        return (weight * (self.nm - 0.5)) ** 2 / (2.0 * self.nc * (1.0 + mu**2) * (self.nm - 0.75))
 
     def problem_size(self) -> dict:
         """Variables, equality and inequality constraints (as in thesis table 5.1)."""

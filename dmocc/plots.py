@@ -45,7 +45,7 @@ def study_figures(solutions: dict, problem, out: Path) -> list[Path]:
         for obj, sol in solutions.items():
             t = sol.derived["t"]
             tau = sol.variables["tau"][:, j]
-            ax.step(t[:-1], tau, where="post", color=COLORS[obj], label=_label(obj))
+            ax.plot(t, tau, color=COLORS[obj], label=_label(obj))  # node torques, linear in between
         ax.set_title(joint)
         ax.set_xlabel("time t (s)")
         ax.set_ylabel("torque (N m)")

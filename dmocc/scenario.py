@@ -52,6 +52,8 @@ class Scenario:
     start: dict
     task: dict
     torque_bounds: dict
+    max_step_rotation: float = 9.0
+    thesis_nodes: tuple[int, int] | None = None
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False)
 
@@ -65,6 +67,28 @@ class Scenario:
         from dmocc.grasp import GraspProblem
 
         return GraspProblem(self, **kwargs)
+
+    def torque_bound(self, joint: str) -> float:
+        """The torque bound (N m) of a joint: ``[torque_bounds]`` by name prefix (forearm,
+        wrist, thumb), the fingers' bound otherwise."""
+        tb = self.torque_bounds
+        for prefix in ("forearm", "wrist", "thumb"):
+            if joint.startswith(prefix):
+                return float(tb[prefix])
+        return float(tb["fingers"])
+
+    def with_grid(self, grid: str) -> "Scenario":
+        """The same task on the scenario's default grid (``"resolved"``) or with the node
+        counts of thesis table 5.1 (``"thesis"``, the file's ``thesis_nodes``)."""
+        if grid == "resolved":
+            return self
+        if grid != "thesis":
+            raise ValueError(f"grid must be 'resolved' or 'thesis', not {grid!r}")
+        if self.thesis_nodes is None:
+            raise ValueError(f"scenario {self.source or self.name}: no 'thesis_nodes' for --grid thesis")
+        raw = dict(self.raw)
+        raw["nodes_reaching"], raw["nodes_manipulation"] = self.thesis_nodes
+        return _from_dict(raw, self.source)
 
     def with_hand(self, hand: str) -> "Scenario":
         """The same task with another hand model (a bundled name or a URDF path)."""
@@ -143,6 +167,8 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         start=dict(raw.get("start", {})),
         task=dict(raw.get("task", {})),
         torque_bounds=dict(_require(raw, "torque_bounds", source)),
+        max_step_rotation=float(raw.get("max_step_rotation", 9.0)),
+        thesis_nodes=tuple(int(n) for n in raw["thesis_nodes"]) if "thesis_nodes" in raw else None,
         source=source,
         raw=raw,
     )

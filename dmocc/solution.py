@@ -48,6 +48,8 @@ class GraspSolution:
     # the solver's multipliers (lam_x, lam_g) and the objective weights they belong to
     # (weights as given, scaled as solved): a later solve of the same objective starts from them
     multipliers: dict[str, np.ndarray] = field(default_factory=dict)
+    # the physical audit (dmocc.audit.AuditReport) when one was run; its figures are in info
+    audit: object = field(default=None, repr=False, compare=False)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -72,7 +74,9 @@ class GraspSolution:
         sol.derived = derive(problem, values)
         if multipliers and np.asarray(multipliers["lam_x"]).size:
             sol.multipliers = {k: np.asarray(v, float) for k, v in multipliers.items()}
-        sol.info = {"hand": problem.scenario.hand, "contact_model": problem.scenario.contact_model,
+        sol.info = {"hand": problem.scenario.hand, "hand_source": problem.hand_source,
+                    "torque_bounds": problem.torque_bounds, "torques": problem.torques,
+                    "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
                     "contacts": [c.body for c in problem.scenario.contacts],
                     "object": dict(problem.scenario.object), "faces": list(problem.faces),

@@ -19,7 +19,7 @@ import numpy as np
 
 from dmocc.grasp import OBJECTIVE_NAMES, OBJECTIVES
 from dmocc.scenario import Scenario, load
-from dmocc.solution import ALIASING_ROTATION
+from dmocc.audit import audit, audit_table
 
 
 def _log(message: str) -> None:
@@ -43,8 +43,11 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
         sol = problem.solve(objective, initial_guess=guess, solver=solver, verbose=verbose)
         sol.info["quality"] = problem.quality_at_closure(sol)
         sol.info["reaching_penetration"] = problem.reaching_penetration(sol)
+        sol.audit = audit(sol)
+        sol.info["audit"] = sol.audit.to_dict()
         sol.save(out / objective)
         _log("  " + sol.summary().replace("\n", "\n  "))
+        _log(f"  physical audit: {sol.audit.verdict()}")
         solutions[objective] = sol
         if objective == "J0" and not sol.success:
             _log(f"[{sc.name}] J0 (feasibility) failed; the other objectives start from the default guess")
@@ -153,18 +156,19 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            + " | ".join(f"{1e3 * solutions[j].info.get('reaching_penetration', float('nan')):.2f}" for j in objs) + " |",
            "", "Coal's signed distance between every collision geometry of the hand and the object at the "
            "reaching nodes 0 ... N_k - 1 (acceptance: at most 1 mm)."]
-    steps = {j: solutions[j].largest_step_rotations() for j in objs}
-    aliased = [f"X{j[1]}" for j in objs if max(steps[j]) > ALIASING_ROTATION]
-    md += ["", "## Rotation per time step", "",
-           "| solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols),
-           "| object, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][0]):.0f}" for j in objs) + " |",
-           "| joint angle, largest (deg) | " + " | ".join(f"{np.degrees(steps[j][1]):.0f}" for j in objs) + " |",
-           "", "In the midpoint rule on directors a step that turns a body by alpha carries the momentum of "
-           "sin(alpha) / h, the same as a step of 180 deg - alpha: beyond 90 deg the nodes no longer resolve "
-           "the motion between them. With the thesis' node counts the fast parts of a motion can take such "
-           "steps: the forearm's pronation while reaching, and the object under objectives that leave its "
-           "motion free (J2 on torque changes, J3 on the normal forces, J4 on the closure posture). "
-           + (f"Beyond 90 deg here: {', '.join(aliased)}." if aliased else "None beyond 90 deg here.")]
+    audited = [(f"X{j[1]}", solutions[j].audit) for j in objs if getattr(solutions[j], "audit", None)]
+    if audited:
+        failing = [label for label, r in audited if not r.passed]
+        md += ["", "## Physical audit (`dmocc audit`)", "", audit_table(audited), "",
+               "Checked with references the OCP does not use (dmocc.audit): the largest joint and object "
+               "rotation per time step (deg); Pinocchio's RNEA on a cubic spline through the nodes against "
+               "the applied torques (with the contact forces' Jacobian-transpose terms), median and largest "
+               "error over the larger of each joint's torque range in the phase and 1 % of its bound, "
+               "reaching and manipulation; the reaching phase replayed open loop (Pinocchio's ABA, scipy's "
+               "DOP853), largest joint error at the closure node (deg); the grid-scale oscillation of the "
+               "torques; the object's Newton and Euler residuals by finite differences while it is free, "
+               "over its weight and weight x smallest half-extent. Bold: beyond the limit. "
+               + (f"Failing: {', '.join(failing)}." if failing else "Every solution passes.")]
     md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
            "|---|---|---|---|---|---|"]
     for j in objs:

@@ -27,10 +27,11 @@ def test_node_residual_is_the_thesis_del_equation(rng):
     thetas = [model.random_theta(rng) for _ in range(3)]
     qs = [model.director_q(t) for t in thetas]
     _, P = problem.functions["phi"](thetas[1])
-    tau_a, tau_b = rng.standard_normal(model.nu), rng.standard_normal(model.nu)
+    tau = rng.standard_normal(model.nu)
     h_p, h = 0.004, 0.007
-    ocp = np.asarray(problem.functions["del_free"](qs[0], qs[1], qs[2], P, tau_a, tau_b, h_p, h)).ravel()
-    ref = np.asarray(mech.del_residual(qs[0], qs[1], qs[2], tau_a, tau_b, h_p, h)).ravel() / ((h_p + h) / 2)
+    ocp = np.asarray(problem.functions["del_free"](qs[0], qs[1], qs[2], P, tau, h_p, h)).ravel()
+    # node torques with the trapezoidal forces are the symmetric split of the same torque on both sides
+    ref = np.asarray(mech.del_residual(qs[0], qs[1], qs[2], tau, tau, h_p, h)).ravel() / ((h_p + h) / 2)
     np.testing.assert_allclose(ocp, ref, rtol=1e-9, atol=1e-12)
 
 
@@ -45,7 +46,8 @@ def test_solution_is_physical(tip_pinch):
     v, d = sol.variables, sol.derived
     lower, upper = problem.lower, problem.upper
     assert np.all(v["theta"] >= lower - 1e-9) and np.all(v["theta"] <= upper + 1e-9)
-    assert np.all(d["normal_force"] < 0)  # every contact pushes on the object
+    assert np.all(d["normal_force"][1:] < 0)  # every contact pushes on the object
+    assert np.all(d["contact_force"][0] == 0)  # and closes at zero force
     normal = d["normal_force"]
     tangential = np.sqrt(np.maximum(np.sum(d["contact_force"] ** 2, axis=2) - normal**2, 0.0))
     assert np.all(tangential <= problem.scenario.friction * -normal + 1e-9)  # Coulomb cones (eq. 3.17)
@@ -56,15 +58,17 @@ def test_solution_is_physical(tip_pinch):
 
 def test_contact_impulse_carries_the_object_and_j3_respects_its_bound(tip_pinch):
     """Rest to rest, the contact impulse on the object equals the gravity impulse it must
-    balance, m g T_m upwards (trapezoidal weights, half at closure and at the end); the
-    normal forces then cannot be lighter than ``normal_force_bound`` allows."""
+    balance while it is free (from the node after closure, when its support lets go, to the
+    end): m g (T_m - h/2) upwards (trapezoidal weights, half at the end, zero force at
+    closure); the normal forces then cannot be lighter than ``normal_force_bound`` allows."""
     problem, sol = tip_pinch
     d, nm = sol.derived, problem.nm
+    h = sol.durations[1] / nm
     c = np.ones(nm + 1)
-    c[[0, -1]] = 0.5
-    impulse = np.einsum("n,nci->i", c, d["contact_force"]) * sol.durations[1] / nm
+    c[0], c[-1] = 0.0, 0.5
+    impulse = np.einsum("n,nci->i", c, d["contact_force"]) * h
     weight = problem.obj.mass * problem.model.gravity
-    np.testing.assert_allclose(impulse, -weight * sol.durations[1], atol=1e-9)
+    np.testing.assert_allclose(impulse, -weight * (sol.durations[1] - h / 2), atol=1e-9)
     bound = problem.normal_force_bound()
     # J3 normalises the object normal, which is a unit vector to the solver's 1e-9 only
     assert 0.5 * np.sum(d["normal_force"] ** 2) == pytest.approx(sol.objectives["J3"], rel=1e-7)
@@ -86,11 +90,12 @@ def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
     rng = np.random.default_rng(0)
     for n in range(k):
         guess = increments[n:n + 1] * (1 + 0.01 * rng.standard_normal((1, problem.model.nu)))
+        # node torques: node n sees the torque tau_n on both half steps (the symmetric split of it)
         if n == 0:
             traj = simulate(problem.model, theta[0], np.zeros(problem.model.nu), dt, 1, tau[0:1], u_guess=guess)
         else:
             traj = simulate(problem.model, theta[n], None, dt, 1, tau[n:n + 1], theta_prev=theta[n - 1],
-                            tau_prev=tau[n - 1], u_guess=guess)
+                            tau_prev=tau[n], u_guess=guess)
         # the OCP meets its DEL residuals (N m) to 1e-9: on the distal phalanges (inertia about
         # 1e-7 kg m^2, dt 0.07 s) at worst dt^2 1e-9 / I, about 1e-5 rad; measured below 1e-9
         np.testing.assert_allclose(traj.theta[-1], theta[n + 1], atol=1e-7, err_msg=f"step {n}")
@@ -115,12 +120,14 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
     # admit several DEL solutions, and the test is that the optimal one is a solution
     guess = np.hstack([np.diff(v["theta"][k + 1:], axis=0), np.diff(q_obj[k + 1:], axis=0), v["lam"][2:]])
     guess *= 1 + 0.01 * np.random.default_rng(1).standard_normal(guess.shape)
-    steps = 3  # the fourth differs by 5e-5 rad on the J0 optimum: the amplification described above
-    traj = simulate(problem.model, v["theta"][k + 1], None, dt, steps, v["tau"][k + 1:k + 1 + steps],
-                    obj=problem.obj, q_obj0=q_obj[k + 1], contacts=contacts,
-                    theta_prev=v["theta"][k], q_obj_prev=q_obj[k], tau_prev=v["tau"][k], u_guess=guess[:steps])
-    np.testing.assert_allclose(traj.theta, v["theta"][k + 1:k + 2 + steps], atol=1e-5)
-    np.testing.assert_allclose(traj.q_obj, q_obj[k + 1:k + 2 + steps], atol=1e-6)
+    steps = 3  # one step at a time from the optimal nodes (node torques: tau_n on both half steps)
+    for j in range(steps):
+        n = k + 1 + j
+        traj = simulate(problem.model, v["theta"][n], None, dt, 1, v["tau"][n:n + 1],
+                        obj=problem.obj, q_obj0=q_obj[n], contacts=contacts, theta_prev=v["theta"][n - 1],
+                        q_obj_prev=q_obj[n - 1], tau_prev=v["tau"][n], u_guess=guess[j:j + 1])
+        np.testing.assert_allclose(traj.theta[-1], v["theta"][n + 1], atol=1e-5)
+        np.testing.assert_allclose(traj.q_obj[-1], q_obj[n + 1], atol=1e-6)
     # every manipulation node of the optimum solves simulate's step equations
     from dmocc.simulate import _Stepper
 
@@ -128,7 +135,7 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
     q = sol.derived["q"]
     for n in range(k + 1, N):
         x = np.concatenate([v["theta"][n + 1] - v["theta"][n], q_obj[n + 1] - q_obj[n], v["lam"][n - k]])
-        r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n - 1], v["tau"][n])
+        r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n], v["tau"][n])
         assert np.max(np.abs(np.asarray(r))) < 1e-9
 
 

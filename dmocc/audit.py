@@ -1,0 +1,478 @@
+"""The physical audit of a grasp solution, with references the OCP does not use.
+
+A solution satisfies its own discrete equations to solver tolerance; the audit asks
+whether it is also a motion a hand could make (issue 22). Each check uses a reference
+outside the OCP's code:
+
+=======================  ==================================================================
+check                    what it measures (limit in :data:`LIMITS`)
+=======================  ==================================================================
+joint step               the largest joint angle change in one time step (rad)
+object step              the largest object rotation in one time step (rad, scipy's SO(3))
+inverse dynamics median  Pinocchio's RNEA on a clamped cubic spline through the nodes
+inverse dynamics max     (rest to rest), at the nodes and the interval midpoints, against
+                         the torques the solution applies (with the contact forces'
+                         Jacobian-transpose terms from Pinocchio's Jacobians in manipulation),
+                         per joint normalised by the larger of its torque range in the phase
+                         and 1 % of its torque bound: the median and the largest error
+replay                   the reaching phase replayed open loop from rest: Pinocchio's ABA
+                         with scipy's DOP853 (rtol 1e-10), the torques as the discretisation
+                         applies them; the largest joint error at the closure node (rad;
+                         25 % and 50 % of the phase are reported too)
+torque oscillation       the grid-scale part of the torques: the largest
+                         ``|tau_n - (tau_n-1 + tau_n+1)/2|`` within each phase over the joint's range
+object translation       the object's Newton equation by finite differences of its centre
+                         (central, half steps at rest at both ends), relative to its weight
+object rotation          its Euler equation by finite differences on SO(3) (body angular
+                         velocities from ``log(R_n^T R_n+1) / h``, inertia of the shape
+                         written out here), relative to weight x its smallest half-extent
+=======================  ==================================================================
+
+``audit(solution)`` returns an :class:`AuditReport`; ``audit_path(dir)`` audits a solution
+directory or every solution below a study directory.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
+
+# Limits of issue 22's acceptance (radians for the steps, fractions for the rest).
+LIMITS = {
+    "joint step": np.radians(10.0),
+    "object step": np.radians(10.0),
+    "inverse dynamics median": 0.02,
+    "inverse dynamics max": 0.10,
+    "replay": np.radians(3.0),
+    "torque oscillation": 0.10,
+    "object translation": 1e-3,
+    "object rotation": 1e-3,
+}
+_UNITS = {"joint step": "deg", "object step": "deg", "replay": "deg"}
+_TORQUE_FLOOR = 0.01  # fraction of the torque bound below which a joint's torque range is not resolved
+
+
+@dataclass
+class Check:
+    """One audit check: its value against its limit, and where the value was reached."""
+
+    name: str
+    value: float
+    limit: float
+    where: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return bool(np.isfinite(self.value) and self.value <= self.limit)
+
+    def formatted(self) -> str:
+        unit = _UNITS.get(self.name)
+        if unit == "deg":
+            return f"{np.degrees(self.value):.2f} deg (<= {np.degrees(self.limit):.0f})"
+        return f"{self.value:.3g} (<= {self.limit:.3g})"
+
+
+@dataclass
+class AuditReport:
+    """The audit of one solution: the checks, extra figures and the verdict."""
+
+    scenario: str
+    objective: str
+    checks: list[Check]
+    details: dict = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+    @property
+    def failed(self) -> list[str]:
+        return [c.name for c in self.checks if not c.passed]
+
+    def verdict(self) -> str:
+        return "passes" if self.passed else "FAILS: " + ", ".join(self.failed)
+
+    def check(self, name: str) -> Check:
+        return next(c for c in self.checks if c.name == name)
+
+    def to_dict(self) -> dict:
+        return {"scenario": self.scenario, "objective": self.objective, "passed": self.passed,
+                "failed": self.failed, "limits": LIMITS,
+                "checks": [{**asdict(c), "passed": c.passed} for c in self.checks], "details": self.details}
+
+    def summary(self) -> str:
+        lines = [f"{self.scenario} / {self.objective}: audit {self.verdict()}"]
+        for c in self.checks:
+            lines.append(f"  {'ok  ' if c.passed else 'FAIL'} {c.name:<24} {c.formatted():<28} {c.where}")
+        return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- context
+@dataclass
+class _Motion:
+    """What the audit reads from a solution, in plain arrays."""
+
+    model: object  # hand_models.HandModel (its Pinocchio model and bodies only)
+    t: np.ndarray  # (N+1,) node times
+    theta: np.ndarray  # (N+1, nu)
+    tau: np.ndarray  # (N, nu) interval torques or (N+1, nu) node torques
+    nodal: bool
+    nk: int
+    bound: np.ndarray  # (nu,) torque bounds
+    q_obj: np.ndarray  # (N+1, 12)
+    force: np.ndarray  # (N_m+1, n_c, 3) contact forces on the object, nodes k..N
+    spin: np.ndarray  # (N_m+1, n_c) soft-contact multipliers (zeros for hard contacts)
+    o_obj: np.ndarray  # (n_c, 3) soft contacts' object-fixed vector (eq. 3.19)
+    rho: np.ndarray  # (n_c, 3) contact points on the digits, in the bodies' directors
+    bodies: list  # contact bodies (hand_models Body)
+    mass: float
+    inertia: np.ndarray  # (3,) principal moments of the object about its directors
+    size: float  # m: the object's smallest half-extent
+
+
+def _object_inertia(spec: dict) -> tuple[np.ndarray, float]:
+    """Principal moments of inertia (about d1, d2, d3) and the smallest half-extent of the
+    scenario's object, from the textbook formulas of the solid shapes."""
+    m = float(spec["mass"])
+    if spec["shape"] == "cylinder":
+        r, half = float(spec["radius"]), float(spec["half_length"])
+        across = m * (3.0 * r**2 + (2.0 * half) ** 2) / 12.0
+        return np.array([across, across, m * r**2 / 2.0]), min(r, half)
+    if spec["shape"] == "sphere":
+        r = float(spec["radius"])
+        return np.full(3, 0.4 * m * r**2), r
+    a, b, c = (float(x) for x in spec["half_extents"])
+    return m / 3.0 * np.array([b**2 + c**2, a**2 + c**2, a**2 + b**2]), min(a, b, c)
+
+
+def _motion(solution) -> _Motion:
+    from hand_models import load_hand
+
+    info, v, d = solution.info, solution.variables, solution.derived
+    model = load_hand(info["hand_source"])
+    nk = int(info["N_k"])
+    inertia, size = _object_inertia(info["object"])
+    rows = 3 if info["contact_model"] == "hard" else 4
+    nc = int(info["n_c"])
+    lam = np.asarray(v["lam"], float)
+    spin = lam[:, 3::4] if rows == 4 else np.zeros((lam.shape[0], nc))
+    return _Motion(model=model, t=np.asarray(d["t"], float), theta=np.asarray(v["theta"], float),
+                   tau=np.asarray(v["tau"], float), nodal=info.get("torques", "interval") == "nodal", nk=nk,
+                   bound=np.asarray(info["torque_bounds"], float), q_obj=np.asarray(d["q_obj"], float),
+                   force=np.asarray(d["contact_force"], float), spin=spin,
+                   o_obj=np.asarray(v.get("o_obj", np.zeros((nc, 3))), float), rho=np.asarray(v["rho"], float),
+                   bodies=[model.body(b) for b in info["contacts"]], mass=float(info["object"]["mass"]),
+                   inertia=inertia, size=size)
+
+
+def _rotation(q12: np.ndarray) -> np.ndarray:
+    return q12[3:12].reshape(3, 3).T  # directors as columns
+
+
+# ---------------------------------------------------------------------------- torques
+def node_torques(m: _Motion) -> np.ndarray:
+    """The joint torque the discretisation applies at each node (N+1, nu): the node values
+    for node torques; for interval torques the step-weighted mean of the two intervals a node
+    closes and opens (the symmetric split, eq. 4.30), one interval at the ends."""
+    if m.nodal:
+        return m.tau
+    h = np.diff(m.t)
+    out = np.empty_like(m.theta)
+    out[0], out[-1] = m.tau[0], m.tau[-1]
+    out[1:-1] = (h[:-1, None] * m.tau[:-1] + h[1:, None] * m.tau[1:]) / (h[:-1] + h[1:])[:, None]
+    return out
+
+
+def midpoint_torques(m: _Motion) -> np.ndarray:
+    """The joint torque in each interval's middle (N, nu): the interval torque, or the mean
+    of the node torques for piecewise linear node torques."""
+    return 0.5 * (m.tau[:-1] + m.tau[1:]) if m.nodal else m.tau
+
+
+def _torque_at(m: _Motion, t: float) -> np.ndarray:
+    """The torque applied at time ``t`` during the motion (held per interval, or linear)."""
+    n = int(np.clip(np.searchsorted(m.t, t, side="right") - 1, 0, len(m.t) - 2))
+    if not m.nodal:
+        return m.tau[n]
+    s = (t - m.t[n]) / (m.t[n + 1] - m.t[n])
+    return (1.0 - s) * m.tau[n] + s * m.tau[n + 1]
+
+
+def _contact_generalised_force(m: _Motion, data, theta: np.ndarray, node: int, weight: float = 1.0):
+    """``J^T`` of the contact forces on the hand at a manipulation node (Pinocchio's joint
+    Jacobians at the contact points; the soft contacts' moment about ``d3 x o``): the
+    generalised force of the contacts on the hand, as joint torques."""
+    model = m.model.pin_model
+    pin.computeJointJacobians(model, data, theta)
+    pin.forwardKinematics(model, data, theta)
+    j = node - m.nk
+    q_obj = m.q_obj[node]
+    total = np.zeros(model.nv)
+    for c, body in enumerate(m.bodies):
+        oMi = data.oMi[body.pin_joint]
+        axes = oMi.rotation @ body.principal_axes
+        point = oMi.rotation @ body.com + oMi.translation + axes @ m.rho[c]
+        jac = pin.getJointJacobian(model, data, body.pin_joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        r = point - oMi.translation
+        j_point = jac[:3] - _skew(r) @ jac[3:]
+        total -= j_point.T @ m.force[j, c]  # the digit feels the opposite of the force on the object
+        if m.spin[j, c]:
+            o_world = _rotation(q_obj) @ m.o_obj[c]
+            total -= jac[3:].T @ (np.cross(axes[:, 2], o_world) * m.spin[j, c])
+    return weight * total
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+class _PhaseSplines:
+    """The joint trajectory as one clamped cubic spline per phase (at rest at the start and
+    at the end, not-a-knot at the closure node, where the contact forces set in and the
+    acceleration may jump)."""
+
+    def __init__(self, m: _Motion):
+        k = m.nk
+        self.t_k = m.t[k]
+        self.parts = [CubicSpline(m.t[:k + 1], m.theta[:k + 1], axis=0, bc_type=("clamped", "not-a-knot")),
+                      CubicSpline(m.t[k:], m.theta[k:], axis=0, bc_type=("not-a-knot", "clamped"))]
+
+    def __call__(self, t: float, order: int = 0) -> np.ndarray:
+        return self.parts[int(t > self.t_k)](t, order)
+
+
+def inverse_dynamics_errors(m: _Motion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised |RNEA - applied| per sample and joint, with the samples' times and
+    phases (0 reaching, 1 manipulation). Samples: nodes 1..N-1 and the interval midpoints.
+
+    At the closure node the discrete equation is the step-weighted mean of the two phases'
+    (``h_k / 2`` of reaching, ``h_m / 2`` of manipulation, whose contact impulse the
+    trapezoidal rule takes over half a step, ``dmocc.grasp``): RNEA takes the same mean of
+    the two phases' accelerations, and the contact force counts with ``(h_m / 2) / h_avg``."""
+    model = m.model.pin_model
+    data = model.createData()
+    spline = _PhaseSplines(m)
+    tau_nodes, tau_mid = node_torques(m), midpoint_torques(m)
+    h = np.diff(m.t)
+    samples = []  # (time, applied torque, phase, acceleration)
+    for n in range(1, len(m.t) - 1):
+        applied = tau_nodes[n].copy()
+        acc = spline(m.t[n], 2)
+        if n == m.nk:
+            w = h[n] / (h[n - 1] + h[n])
+            acc = (1.0 - w) * spline.parts[0](m.t[n], 2) + w * spline.parts[1](m.t[n], 2)
+        if n >= m.nk:
+            weight = (h[n] / 2) / ((h[n - 1] + h[n]) / 2) if n == m.nk else 1.0
+            applied += _contact_generalised_force(m, data, m.theta[n], n, weight)
+        samples.append((m.t[n], applied, int(n > m.nk), acc))  # the closure node ends the reach
+    for n in range(len(m.t) - 1):
+        applied = tau_mid[n].copy()
+        t = 0.5 * (m.t[n] + m.t[n + 1])
+        if n >= m.nk:  # between two manipulation nodes: the mean of their contact forces
+            theta = spline(t)
+            applied += 0.5 * (_contact_generalised_force(m, data, theta, n) +
+                              _contact_generalised_force(m, data, theta, n + 1))
+        samples.append((t, applied, int(n >= m.nk), spline(t, 2)))
+    t_s = np.array([s[0] for s in samples])
+    phase = np.array([s[2] for s in samples])
+    errors = np.empty((len(samples), model.nv))
+    for i, (t, applied, _, acc) in enumerate(samples):
+        rnea = pin.rnea(model, data, spline(t), spline(t, 1), acc)
+        errors[i] = rnea - applied
+    scale = np.empty_like(errors)
+    for p in (0, 1):
+        sel = phase == p
+        if not np.any(sel):
+            continue
+        applied = np.array([s[1] for s in samples])[sel]
+        scale[sel] = np.maximum(np.ptp(applied, axis=0), _TORQUE_FLOOR * m.bound)
+    return np.abs(errors) / scale, t_s, phase
+
+
+def torque_oscillation(m: _Motion) -> tuple[float, str]:
+    """The largest grid-scale part of a joint's torque sequence, per phase:
+    ``|tau_n - (tau_n-1 + tau_n+1) / 2|`` over the larger of the joint's torque range and 1 %
+    of its bound (the torque sequence the hand feels: interval or node values)."""
+    tau = m.tau
+    worst, where = 0.0, ""
+    scale = np.maximum(np.ptp(tau, axis=0), _TORQUE_FLOOR * m.bound)
+    # within each phase, without the closure node (node or interval k), where the contact
+    # forces set in and the torques may step once
+    for lo, hi in ((0, m.nk), (m.nk + 1, len(tau))):
+        seq = tau[lo:hi]
+        if len(seq) < 3:
+            continue
+        osc = np.abs(seq[1:-1] - 0.5 * (seq[:-2] + seq[2:])) / scale
+        i, j = np.unravel_index(np.argmax(osc), osc.shape)
+        if osc[i, j] > worst:
+            worst, where = float(osc[i, j]), f"{m.model.pin_model.names[int(j) + 1]}, sample {lo + int(i) + 1}"
+    return worst, where
+
+
+# ---------------------------------------------------------------------------- replay
+def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.ndarray]:
+    """Joint errors (rad) of an open-loop replay of the reaching phase at fractions of it:
+    Pinocchio's ABA integrated by scipy's DOP853 from the first node at rest, interval by
+    interval (the torque is held or linear in each), joint limits and contacts off."""
+    model = m.model.pin_model
+    data = model.createData()
+    nv = model.nv
+    t_k = m.t[m.nk]
+    spline = _PhaseSplines(m)
+
+    def rhs(t, x):
+        return np.concatenate([x[nv:], pin.aba(model, data, x[:nv], x[nv:], _torque_at(m, t))])
+
+    x = np.concatenate([m.theta[0], np.zeros(nv)])
+    targets = sorted(f * t_k for f in fractions)
+    states = {}
+    for n in range(m.nk):
+        a, b = m.t[n], m.t[n + 1]
+        inside = [t for t in targets if a < t <= b + 1e-12]
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=1e-10, atol=1e-12,
+                        t_eval=inside if inside else None)
+        for t, col in zip(inside, sol.y.T[:len(inside)]):
+            states[t] = col[:nv]
+        x = sol.y[:, -1]
+    out = {}
+    for f in fractions:
+        t = f * t_k
+        reference = m.theta[m.nk] if f == 1.0 else spline(t)
+        out[f] = np.abs(states[min(states, key=lambda s: abs(s - t))] - reference)
+    return out
+
+
+# ---------------------------------------------------------------------------- object
+def object_balance(m: _Motion, gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Newton and Euler residuals of the object by finite differences (N and N m) at the
+    nodes where it is free: from the node after closure (at the closure node its support
+    may still carry it) to N, where it is at rest (a half step there); the contact
+    forces and moments of the solution (soft contacts: the moment about ``d3 x o``),
+    body-frame angular velocities from SO(3) logarithms, the shape's principal inertia."""
+    k, N = m.nk + 1, len(m.t) - 1
+    x = m.q_obj[:, :3]
+    R = [_rotation(q) for q in m.q_obj]
+    data = m.model.pin_model.createData()
+    trans, rot = [], []
+    for n in range(k, N + 1):
+        j = n - m.nk
+        f = m.force[j].sum(axis=0)
+        moment = np.zeros(3)
+        pin.forwardKinematics(m.model.pin_model, data, m.theta[n])
+        for c, body in enumerate(m.bodies):
+            oMi = data.oMi[body.pin_joint]
+            axes = oMi.rotation @ body.principal_axes
+            point = oMi.rotation @ body.com + oMi.translation + axes @ m.rho[c]
+            moment += np.cross(point - x[n], m.force[j, c])
+            if m.spin[j, c]:
+                moment += np.cross(axes[:, 2], R[n] @ m.o_obj[c]) * m.spin[j, c]
+        h_prev = m.t[n] - m.t[n - 1]
+        h_next = m.t[n + 1] - m.t[n] if n < N else 0.0
+        v_prev = (x[n] - x[n - 1]) / h_prev
+        v_next = (x[n + 1] - x[n]) / h_next if n < N else np.zeros(3)
+        w_prev = Rotation.from_matrix(R[n - 1].T @ R[n]).as_rotvec() / h_prev
+        w_next = Rotation.from_matrix(R[n].T @ R[n + 1]).as_rotvec() / h_next if n < N else np.zeros(3)
+        span = (h_prev + h_next) / 2
+        trans.append(m.mass * (v_next - v_prev) / span - m.mass * gravity - f)
+        w_mid = (w_prev + w_next) / 2 if n < N else np.zeros(3)
+        euler = m.inertia * (w_next - w_prev) / span + np.cross(w_mid, m.inertia * w_mid)
+        rot.append(euler - R[n].T @ moment)
+    return np.array(trans), np.array(rot)
+
+
+# ---------------------------------------------------------------------------- audit
+def audit(solution) -> AuditReport:
+    """Audit one :class:`dmocc.solution.GraspSolution` (see the module docstring)."""
+    m = _motion(solution)
+    names = [m.model.pin_model.names[j] for j in range(1, m.model.pin_model.njoints)]
+    gravity = np.asarray(m.model.gravity, float)
+    checks, details = [], {}
+
+    steps = np.abs(np.diff(m.theta, axis=0))
+    n, j = np.unravel_index(np.argmax(steps), steps.shape)
+    checks.append(Check("joint step", float(steps[n, j]), LIMITS["joint step"], f"{names[j]}, step {n}"))
+    obj_steps = np.array([Rotation.from_matrix(_rotation(a).T @ _rotation(b)).magnitude()
+                          for a, b in zip(m.q_obj, m.q_obj[1:])])
+    n = int(np.argmax(obj_steps))
+    checks.append(Check("object step", float(obj_steps[n]), LIMITS["object step"], f"step {n}"))
+
+    errors, t_s, phase = inverse_dynamics_errors(m)
+    i, j = np.unravel_index(np.argmax(errors), errors.shape)
+    checks.append(Check("inverse dynamics median", float(np.median(errors)), LIMITS["inverse dynamics median"],
+                        "all joints and samples"))
+    checks.append(Check("inverse dynamics max", float(errors[i, j]), LIMITS["inverse dynamics max"],
+                        f"{names[j]}, t = {t_s[i]:.3f} s ({'manipulation' if phase[i] else 'reaching'})"))
+    details["inverse dynamics median by phase"] = {
+        p: float(np.median(errors[phase == k])) for k, p in ((0, "reaching"), (1, "manipulation"))
+        if np.any(phase == k)}
+
+    replay = replay_reaching(m)
+    end = replay[1.0]
+    j = int(np.argmax(end))
+    checks.append(Check("replay", float(end[j]), LIMITS["replay"], f"{names[j]} at the closure node"))
+    details["replay largest error (deg)"] = {f"{int(100 * f)} %": float(np.degrees(e.max())) for f, e in replay.items()}
+
+    osc, where = torque_oscillation(m)
+    checks.append(Check("torque oscillation", osc, LIMITS["torque oscillation"], where))
+
+    trans, rot = object_balance(m, gravity)
+    weight = m.mass * float(np.linalg.norm(gravity))
+    t_res = np.linalg.norm(trans, axis=1) / weight
+    r_res = np.linalg.norm(rot, axis=1) / (weight * m.size)
+    checks.append(Check("object translation", float(t_res.max()), LIMITS["object translation"],
+                        f"node {m.nk + 1 + int(np.argmax(t_res))}"))
+    checks.append(Check("object rotation", float(r_res.max()), LIMITS["object rotation"],
+                        f"node {m.nk + 1 + int(np.argmax(r_res))}"))
+    return AuditReport(solution.scenario, solution.objective, checks, details)
+
+
+def solution_directories(path: str | Path) -> list[Path]:
+    """A solution directory itself, or every solution directory below a study directory."""
+    path = Path(path)
+    if (path / "metadata.json").is_file():
+        return [path]
+    found = sorted(p.parent for p in path.rglob("metadata.json"))
+    if not found:
+        raise FileNotFoundError(f"{path}: no saved grasp solution (metadata.json) in it or below it")
+    return found
+
+
+def audit_path(path: str | Path) -> list[tuple[Path, AuditReport]]:
+    """Audit the solution in ``path`` or every solution below it."""
+    from dmocc.solution import GraspSolution
+
+    return [(d, audit(GraspSolution.load(d))) for d in solution_directories(path)]
+
+
+def audit_table(reports: list[tuple[str, AuditReport]]) -> str:
+    """A Markdown table: one row per solution, one column per check, the verdict last."""
+    names = list(LIMITS)
+    head = "| solution | " + " | ".join(f"{n} (<= {_limit_text(n)})" for n in names) + " | verdict |"
+    lines = [head, "|" + "---|" * (len(names) + 2)]
+    for label, r in reports:
+        cells = []
+        for n in names:
+            c = r.check(n)
+            value = f"{np.degrees(c.value):.1f}" if n in _UNITS else f"{c.value:.2g}"
+            cells.append(value if c.passed else f"**{value}**")
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {'passes' if r.passed else 'fails'} |")
+    return "\n".join(lines)
+
+
+def _limit_text(name: str) -> str:
+    limit = LIMITS[name]
+    return f"{np.degrees(limit):.0f} deg" if name in _UNITS else f"{limit:g}"
+
+
+def write_audit(reports: list[tuple[str, AuditReport]], out: Path) -> Path:
+    """``audit.json`` (every check of every solution) in ``out``; returns the path."""
+    path = Path(out) / "audit.json"
+    path.write_text(json.dumps({label: r.to_dict() for label, r in reports}, indent=2, default=float))
+    return path

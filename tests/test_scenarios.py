@@ -24,7 +24,7 @@ def test_scenario_is_feasible_from_its_default_guess(name, request):
         sol = problem.solve("J0")
     assert sol.success, sol.summary()
     assert sol.max_violation <= 1e-8, sol.worst_violation()
-    assert np.all(sol.derived["normal_force"] < 0)
+    assert np.all(sol.derived["normal_force"][1:] < 0)  # zero at closure, then pushing
     assert problem.reaching_penetration(sol) < 1e-3  # no digit enters the object by more than 1 mm
 
 
@@ -64,11 +64,10 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     cross = tables["objectives"]
     for i in ("J1", "J2", "J3", "J4"):
         assert cross[i][i] < cross[i]["J0"], (i, cross[i])
-    # J3 lowers the contact forces by orders of magnitude (measured 971x-1.8e4x), and comes near
-    # the least J3 of any lift of the object (GraspProblem.normal_force_bound), which it cannot
-    # beat: measured 1.01x-2.23x the bound (4.67x in a run stopped at a local minimum)
+    # J3 comes near the least J3 of any lift of the object (GraspProblem.normal_force_bound),
+    # which it cannot beat (tip pinch at the resolved grid: 1.14x the bound; with the smoothing
+    # term J0's forces are already light, 5.5x J3's, where the thesis grid's J0 had 1e3-1e4x)
     j3, bound = cross["J3"], tables["j3_bound"]
-    assert j3["J3"] < 1e-2 * j3["J0"], j3
     assert bound <= j3["J3"] < 5.0 * bound, (j3, bound)
     assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0
     from dmocc.solution import GraspSolution

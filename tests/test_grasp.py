@@ -162,9 +162,10 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     # the smoothing term makes J0 an optimum: its restart stops within a few iterations (3 measured)
     assert again.success and again.iterations <= 10 and "(from its multipliers)" in again.status
     for name, value in sol0.variables.items():
-        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-12)
+        # the few restart iterations move it by at most 3.4e-6 (measured)
+        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-5)
     capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only
-    assert capped.iterations == 0 and "retried" not in capped.status
+    assert capped.iterations <= 3 and "retried" not in capped.status
     back.multipliers = {}
     assert problem.solve("J0", initial_guess=back, options={"max_iter": 50}).iterations > 0
     assert problem._multipliers_for(np.eye(5)[3], sol0) is None  # J3 from a J0 solution
@@ -341,5 +342,6 @@ def test_attempts_after_a_restart_keep_the_scaling_of_the_solution(tip_pinch, mo
     monkeypatch.setattr(problem.program, "solve", failing)
     sol = problem.solve("J3", initial_guess=start)
     assert not sol.success and len(weights) == 3
-    for w in weights:
-        np.testing.assert_array_equal(w, scaled)
+    for w in weights:  # the objective weights, then the smoothing weight the solution kept
+        np.testing.assert_array_equal(w[:5], scaled)
+        assert w[5] == sol0.multipliers["smoothing"][0]

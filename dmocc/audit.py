@@ -152,11 +152,28 @@ def _object_inertia(spec: dict) -> tuple[np.ndarray, float]:
     return m / 3.0 * np.array([b**2 + c**2, a**2 + c**2, a**2 + b**2]), min(a, b, c)
 
 
-def _motion(solution) -> _Motion:
+def _hand_and_bounds(solution) -> tuple[str, np.ndarray]:
+    """The hand and the joint torque bounds a solution was solved with. Files written before
+    they were recorded (commit 44d1820 and earlier) get them from their bundled scenario."""
+    info = solution.info
+    if "hand_source" in info and "torque_bounds" in info:
+        return info["hand_source"], np.asarray(info["torque_bounds"], float)
+    from dmocc import scenarios
+
+    try:
+        sc = scenarios.load(solution.scenario)
+    except FileNotFoundError as err:
+        raise ValueError(f"solution of {solution.scenario!r} records neither its hand nor its torque bounds, and "
+                         f"no bundled scenario has that name ({err})") from None
+    return info.get("hand", sc.hand), np.array([sc.torque_bound(n) for n in info["joint_names"]])
+
+
+def _motion(solution, model=None) -> _Motion:
     from hand_models import load_hand
 
     info, v, d = solution.info, solution.variables, solution.derived
-    model = load_hand(info["hand_source"])
+    source, bound = _hand_and_bounds(solution)
+    model = model if model is not None else load_hand(source)
     nk = int(info["N_k"])
     inertia, size = _object_inertia(info["object"])
     rows = 3 if info["contact_model"] == "hard" else 4
@@ -165,7 +182,7 @@ def _motion(solution) -> _Motion:
     spin = lam[:, 3::4] if rows == 4 else np.zeros((lam.shape[0], nc))
     return _Motion(model=model, t=np.asarray(d["t"], float), theta=np.asarray(v["theta"], float),
                    tau=np.asarray(v["tau"], float), nodal=info.get("torques", "interval") == "nodal", nk=nk,
-                   bound=np.asarray(info["torque_bounds"], float), q_obj=np.asarray(d["q_obj"], float),
+                   bound=bound, q_obj=np.asarray(d["q_obj"], float),
                    force=np.asarray(d["contact_force"], float), spin=spin,
                    o_obj=np.asarray(v.get("o_obj", np.zeros((nc, 3))), float), rho=np.asarray(v["rho"], float),
                    bodies=[model.body(b) for b in info["contacts"]], mass=float(info["object"]["mass"]),
@@ -210,8 +227,7 @@ def _contact_generalised_force(m: _Motion, data, theta: np.ndarray, node: int, w
     Jacobians at the contact points; the soft contacts' moment about ``d3 x o``): the
     generalised force of the contacts on the hand, as joint torques."""
     model = m.model.pin_model
-    pin.computeJointJacobians(model, data, theta)
-    pin.forwardKinematics(model, data, theta)
+    pin.computeJointJacobians(model, data, theta)  # also the joint placements oMi
     j = node - m.nk
     q_obj = m.q_obj[node]
     total = np.zeros(model.nv)
@@ -388,9 +404,10 @@ def object_balance(m: _Motion, gravity: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 # ---------------------------------------------------------------------------- audit
-def audit(solution) -> AuditReport:
-    """Audit one :class:`dmocc.solution.GraspSolution` (see the module docstring)."""
-    m = _motion(solution)
+def audit(solution, model=None) -> AuditReport:
+    """Audit one :class:`dmocc.solution.GraspSolution` (see the module docstring); ``model``:
+    its hand (:func:`hand_models.load_hand`) when the caller has it loaded already."""
+    m = _motion(solution, model)
     names = [m.model.pin_model.names[j] for j in range(1, m.model.pin_model.njoints)]
     gravity = np.asarray(m.model.gravity, float)
     checks, details = [], {}

@@ -86,7 +86,7 @@ def _solve(args: argparse.Namespace) -> int:
     from dmocc.audit import audit
 
     solution.info["quality"] = problem.quality_at_closure(solution)
-    solution.audit = audit(solution)
+    solution.audit = audit(solution, problem.model)
     solution.info["audit"] = solution.audit.to_dict()
     out = solution.save(args.out)
     print(solution.summary())

@@ -14,8 +14,10 @@ theta      (N+1, nu)        joint angles (the hand configuration is
 tau        (N+1, nu)        joint torques at the nodes (N m), linear between them
 T          (2,)             phase durations ``T_k, T_m`` (s)
 q_obj      (N_m, 12)        object configurations at nodes ``k+1..N``
-                            (nodes ``0..k`` are fixed by eq. 4.43)
-lam        (N_m+1, n_lam)   contact multipliers at nodes ``k..N``
+                            (nodes ``0..k`` are fixed by eq. 4.43, and node
+                            ``k+1`` too: the support holds it for one step)
+lam        (N_m+1, n_lam)   contact multipliers at nodes ``k..N`` (zero at ``k``:
+                            the contacts close at zero force)
 rho        (n_c, 3)         contact points on the digits
 rho_obj    (n_c, 3)         contact points on the object (eq. 3.18 holds through
                             the closure constraint at node ``k``)
@@ -365,7 +367,6 @@ class GraspProblem:
         q_p, q, q_n = ca.SX.sym("q_prev", model.nq), ca.SX.sym("q", model.nq), ca.SX.sym("q_next", model.nq)
         tau = ca.SX.sym("tau", nu)
         h_p, h = ca.SX.sym("dt_prev"), ca.SX.sym("dt")
-        w = ca.SX.sym("impulse_weight")
         lam = ca.SX.sym("lam", self.n_lam)
         rho, rho_o = ca.SX.sym("rho", nc, 3), ca.SX.sym("rho_obj", nc, 3)
         o_obj = ca.SX.sym("o_obj", nc, 3) if self.rows == 4 else ca.SX(nc, 0)
@@ -399,16 +400,13 @@ class GraspProblem:
             "phi": phi,
             "del_free": ca.Function("del_free", [q_p, q, q_n, P, tau, h_p, h], [del_free / h_avg]),
             "del_contact": ca.Function("del_contact",
-                                       [q_p, q, q_n, P, tau, h_p, h, lam, rho, rho_o, o_obj, qo, w],
-                                       [(del_free - w * hand_force) / h_avg]),
+                                       [q_p, q, q_n, P, tau, h_p, h, lam, rho, rho_o, o_obj, qo],
+                                       [(del_free - h * hand_force) / h_avg]),
             "initial": ca.Function("initial", [q, q_n, P, tau, h], [initial / h]),
             "final": ca.Function("final", [q_p, q, P, tau, h, lam, rho, rho_o, o_obj, qo],
                                  [(final - h / 2 * hand_force) / h]),
             "obj_del": ca.Function("obj_del", [qo_p, qo, qo_n, h, q, lam, rho, rho_o, o_obj],
                                    [(om.del_residual(qo_p, qo, qo_n, none, none, h, h) - h * obj_force) / h]),
-            "obj_initial": ca.Function("obj_initial", [qo, qo_n, h, q, lam, rho, rho_o, o_obj],
-                                       [(om.initial_momentum_residual(qo, qo_n, ca.DM.zeros(6), none, h)
-                                         - h / 2 * obj_force) / h]),
             "obj_final": ca.Function("obj_final", [qo_p, qo, h, q, lam, rho, rho_o, o_obj],
                                      [(om.final_momentum_residual(qo_p, qo, ca.DM.zeros(6), none, h)
                                        - h / 2 * obj_force) / h]),
@@ -469,7 +467,7 @@ class GraspProblem:
         th_p, th, th_n = (ca.SX.sym(s, nu) for s in ("theta_prev", "theta", "theta_next"))
         (q_p, _), (q, P), (q_n, _) = (F["phi"](t) for t in (th_p, th, th_n))
         tau = ca.SX.sym("tau", nu)
-        h_p, h, w = ca.SX.sym("dt_prev"), ca.SX.sym("dt"), ca.SX.sym("impulse_weight")
+        h_p, h = ca.SX.sym("dt_prev"), ca.SX.sym("dt")
         lam = ca.SX.sym("lam", self.n_lam)
         rho, rho_o = ca.SX.sym("rho", self.nc, 3), ca.SX.sym("rho_obj", self.nc, 3)
         o_obj = ca.SX.sym("o_obj", self.nc, 3) if self.rows == 4 else ca.SX(self.nc, 0)
@@ -478,8 +476,8 @@ class GraspProblem:
         return {
             "del_free": ca.Function("hand_del_free", [th_p, th, th_n, tau, h_p, h],
                                     [F["del_free"](q_p, q, q_n, P, tau, h_p, h)]),
-            "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau, h_p, h, *contact, w],
-                                       [F["del_contact"](q_p, q, q_n, P, tau, h_p, h, *contact, w)]),
+            "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau, h_p, h, *contact],
+                                       [F["del_contact"](q_p, q, q_n, P, tau, h_p, h, *contact)]),
             "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h)]),
             "final": ca.Function("hand_final", [th_p, th, tau, h, *contact],
                                  [F["final"](q_p, q, P, tau, h, *contact)]),
@@ -553,14 +551,12 @@ class GraspProblem:
         # --- hand: initial momentum, DEL at every node, final momentum (rest to rest)
         add_call(E["initial"], args=(th(0), th(1), tq(0), dt(0)), group="initial momentum hand", label="node 0")
         for n in range(1, N):
-            if n < k:
+            if n <= k:  # the contacts close at zero force: no contact force at the closure node
                 add_call(E["del_free"], args=(th(n - 1), th(n), th(n + 1), tq(n), dt(n - 1), dt(n)),
                          group="DEL hand", label=f"node {n}")
             else:
-                # trapezoidal rule for the contact impulse: half a step at the closure node
-                weight = dtm / 2 if n == k else dtm
                 add_call(E["del_contact"], args=(th(n - 1), th(n), th(n + 1), tq(n), dt(n - 1), dt(n),
-                                                 lm(n), rho, rho_o, o_obj, qo(n), weight),
+                                                 lm(n), rho, rho_o, o_obj, qo(n)),
                          group="DEL hand", label=f"node {n}")
         add_call(E["final"], args=(th(N - 1), th(N), tq(N), dtm, lm(N), rho, rho_o, o_obj, qo(N)),
                  group="final momentum hand", label=f"node {N}")

@@ -19,6 +19,10 @@ from pathlib import Path
 import numpy as np
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+# deg: the largest rotation of a joint or the object in one time step unless a scenario says
+# otherwise (``max_step_rotation``); dmocc.audit's limit is 10 deg, and IPOPT meets a bound to
+# its tolerance only, so the bound sits below it
+MAX_STEP_ROTATION = 9.0
 
 
 @dataclass(frozen=True)
@@ -52,7 +56,7 @@ class Scenario:
     start: dict
     task: dict
     torque_bounds: dict
-    max_step_rotation: float = 9.0
+    max_step_rotation: float = MAX_STEP_ROTATION
     thesis_nodes: tuple[int, int] | None = None
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False)
@@ -167,7 +171,7 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         start=dict(raw.get("start", {})),
         task=dict(raw.get("task", {})),
         torque_bounds=dict(_require(raw, "torque_bounds", source)),
-        max_step_rotation=float(raw.get("max_step_rotation", 9.0)),
+        max_step_rotation=float(raw.get("max_step_rotation", MAX_STEP_ROTATION)),
         thesis_nodes=tuple(int(n) for n in raw["thesis_nodes"]) if "thesis_nodes" in raw else None,
         source=source,
         raw=raw,

@@ -43,7 +43,7 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
         sol = problem.solve(objective, initial_guess=guess, solver=solver, verbose=verbose)
         sol.info["quality"] = problem.quality_at_closure(sol)
         sol.info["reaching_penetration"] = problem.reaching_penetration(sol)
-        sol.audit = audit(sol)
+        sol.audit = audit(sol, problem.model)
         sol.info["audit"] = sol.audit.to_dict()
         sol.save(out / objective)
         _log("  " + sol.summary().replace("\n", "\n  "))

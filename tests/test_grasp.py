@@ -150,24 +150,29 @@ def test_solution_round_trips_through_its_directory(tip_pinch, tmp_path):
 
 
 def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
-    """Re-solved from itself (through its directory), a solution stops at once: its
-    multipliers are saved with it and given back to IPOPT. A start without them iterates, and
-    a solution of another objective is only a primal start."""
+    """Re-solved from itself (through its directory), a solution stops within a few
+    iterations at the same optimum: its multipliers (and its objective and smoothing scalings)
+    are saved with it and given back to IPOPT. A start without them takes longer, and a
+    solution of another objective is only a primal start."""
     problem, sol0 = tip_pinch
     sol0.save(tmp_path / "J0")
     back = GraspSolution.load(tmp_path / "J0")
-    for name in ("lam_x", "lam_g", "weights", "scaled_weights"):
+    for name in ("lam_x", "lam_g", "weights", "scaled_weights", "smoothing"):
         np.testing.assert_array_equal(back.multipliers[name], sol0.multipliers[name])
     again = problem.solve("J0", initial_guess=back)
-    # the smoothing term makes J0 an optimum: its restart stops within a few iterations (3 measured)
+    # J0 with the smoothing term is a true minimum: the restart from the polished point takes a
+    # few iterations (3 measured) and ends where it started: the same smoothed cost to IPOPT's
+    # tolerance (1.3e-6 relative measured)
     assert again.success and again.iterations <= 10 and "(from its multipliers)" in again.status
-    for name, value in sol0.variables.items():
-        # the few restart iterations move it by at most 3.4e-6 (measured)
+    rate = [float(problem.smoothing_function(problem.program.pack(s.variables))) for s in (sol0, again)]
+    assert rate[1] == pytest.approx(rate[0], rel=1e-5)
+    for name, value in sol0.variables.items():  # measured: 3.4e-6 at most (rad, N m, N)
         np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-5)
     capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only
-    assert capped.iterations <= 3 and "retried" not in capped.status
+    assert "(from its multipliers)" in capped.status and "retried" not in capped.status
     back.multipliers = {}
-    assert problem.solve("J0", initial_guess=back, options={"max_iter": 50}).iterations > 0
+    cold = problem.solve("J0", initial_guess=back, options={"max_iter": 50})
+    assert cold.iterations > again.iterations
     assert problem._multipliers_for(np.eye(5)[3], sol0) is None  # J3 from a J0 solution
     assert problem._multipliers_for(np.eye(5)[0], dataclasses.replace(sol0, scenario_digest="other")) is None
     assert problem._multipliers_for(np.eye(5)[0], sol0) is not None

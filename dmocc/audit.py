@@ -9,8 +9,8 @@ check                    what it measures (limit in :data:`LIMITS`)
 =======================  ==================================================================
 joint step               the largest joint angle change in one time step (rad)
 object step              the largest object rotation in one time step (rad, scipy's SO(3))
-inverse dynamics median  Pinocchio's RNEA on a clamped cubic spline through the nodes
-inverse dynamics max     (rest to rest), at the nodes and the interval midpoints, against
+inverse dynamics median  Pinocchio's RNEA on cubic splines through the nodes (one per phase,
+inverse dynamics max     rest to rest), at the nodes and the interval midpoints, against
                          the torques the solution applies (with the contact forces'
                          Jacobian-transpose terms from Pinocchio's Jacobians in manipulation),
                          per joint normalised by the larger of its torque range in the phase
@@ -21,15 +21,16 @@ replay                   the reaching phase replayed open loop from rest: Pinocc
                          25 % and 50 % of the phase are reported too)
 torque oscillation       the grid-scale part of the torques: the largest
                          ``|tau_n - (tau_n-1 + tau_n+1)/2|`` within each phase over the joint's range
-object translation       the object's Newton equation by finite differences of its centre
-                         (central, half steps at rest at both ends), relative to its weight
+object translation       the object's Newton equation by finite differences of its centre,
+                         from the node after closure (where its support may still act) to
+                         the end (at rest: a half step), relative to its weight
 object rotation          its Euler equation by finite differences on SO(3) (body angular
                          velocities from ``log(R_n^T R_n+1) / h``, inertia of the shape
                          written out here), relative to weight x its smallest half-extent
 =======================  ==================================================================
 
-``audit(solution)`` returns an :class:`AuditReport`; ``audit_path(dir)`` audits a solution
-directory or every solution below a study directory.
+``audit(solution)`` returns an :class:`AuditReport`; ``solution_directories(dir)`` lists a
+solution directory or every solution below a study directory (``dmocc audit DIR``).
 """
 
 from __future__ import annotations
@@ -459,13 +460,6 @@ def solution_directories(path: str | Path) -> list[Path]:
     if not found:
         raise FileNotFoundError(f"{path}: no saved grasp solution (metadata.json) in it or below it")
     return found
-
-
-def audit_path(path: str | Path) -> list[tuple[Path, AuditReport]]:
-    """Audit the solution in ``path`` or every solution below it."""
-    from dmocc.solution import GraspSolution
-
-    return [(d, audit(GraspSolution.load(d))) for d in solution_directories(path)]
 
 
 def audit_table(reports: list[tuple[str, AuditReport]]) -> str:

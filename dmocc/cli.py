@@ -119,20 +119,34 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _audit(args: argparse.Namespace) -> int:
-    from dmocc.audit import audit_path, audit_table, write_audit
+    import time
 
+    from dmocc.audit import audit, audit_table, solution_directories, write_audit
+    from dmocc.solution import GraspSolution
+
+    root = Path(args.path)
+    labelled, t0 = [], time.perf_counter()
     try:
-        reports = audit_path(args.path)
+        directories = solution_directories(root)
+        for i, d in enumerate(directories):
+            label = str(d.relative_to(root)) if d != root else d.name
+            report = audit(GraspSolution.load(d))
+            labelled.append((label, report))
+            elapsed = time.perf_counter() - t0
+            eta = elapsed / (i + 1) * (len(directories) - i - 1)
+            print(f"[{i + 1}/{len(directories)}] {label}: {report.verdict()} "
+                  f"({elapsed:.0f} s elapsed, ETA {eta:.0f} s)", file=sys.stderr, flush=True)
+            print(report.summary())
     except (FileNotFoundError, KeyError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
-    root = Path(args.path)
-    labelled = [(str(d.relative_to(root)) if d != root else d.name, r) for d, r in reports]
-    for _, r in labelled:
-        print(r.summary())
     print()
     print(audit_table(labelled))
-    print(f"wrote {write_audit(labelled, root)}")
+    try:
+        print(f"wrote {write_audit(labelled, root)}")
+    except OSError as err:
+        print(f"dmocc: could not write the audit file in {root}: {err}", file=sys.stderr)
+        return 2
     failing = [label for label, r in labelled if not r.passed]
     if failing:
         print(f"dmocc: {len(failing)} of {len(labelled)} solutions fail the audit: {', '.join(failing)}",
@@ -335,7 +349,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Pinocchio's ABA and scipy's DOP853, the grid-scale oscillation of the "
                                    "torques, the object's Newton-Euler balance by finite differences. Prints a "
                                    "verdict per solution and a table, writes audit.json in PATH; exits 1 if any "
-                                   "solution fails. Limits: dmocc.audit.LIMITS.")
+                                   "solution fails. Limits (issue 22's acceptance): steps 10 deg, inverse "
+                                   "dynamics median 2 % and largest 10 % of a joint's torque range (at least 1 % "
+                                   "of its bound), replay 3 deg at closure, oscillation 10 %, object residuals "
+                                   "1e-3 of its weight (and weight x smallest half-extent).")
     p.add_argument("path", help="a solution directory (metadata.json) or a study directory")
     p.set_defaults(func=_audit)
 

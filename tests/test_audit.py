@@ -10,7 +10,7 @@ coarsely, or with contact forces that nothing balances, naming the check each ti
 
 import numpy as np
 import pinocchio as pin
-from dmocc.audit import LIMITS, audit, audit_path
+from dmocc.audit import LIMITS, audit, solution_directories
 from dmocc.cli import main
 from dmocc.solution import GraspSolution
 from hand_models import load_hand
@@ -108,7 +108,7 @@ def test_audit_command_reads_a_directory_and_names_the_failures(tmp_path, capsys
     out, err = capsys.readouterr()
     assert "coarse" in err and "joint step" in out
     assert (tmp_path / "audit.json").is_file()
-    assert [d.name for d, _ in audit_path(tmp_path)] == ["coarse", "good"]
+    assert [d.name for d in solution_directories(tmp_path)] == ["coarse", "good"]
 
 
 def test_audit_of_a_missing_directory_names_it(tmp_path, capsys):

@@ -156,7 +156,7 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            + " | ".join(f"{1e3 * solutions[j].info.get('reaching_penetration', float('nan')):.2f}" for j in objs) + " |",
            "", "Coal's signed distance between every collision geometry of the hand and the object at the "
            "reaching nodes 0 ... N_k - 1 (acceptance: at most 1 mm)."]
-    audited = [(f"X{j[1]}", solutions[j].audit) for j in objs if getattr(solutions[j], "audit", None)]
+    audited = [(f"X{j[1]}", solutions[j].audit) for j in objs if solutions[j].audit is not None]
     if audited:
         failing = [label for label, r in audited if not r.passed]
         md += ["", "## Physical audit (`dmocc audit`)", "", audit_table(audited), "",

@@ -9,8 +9,8 @@ check                    what it measures (limit in :data:`LIMITS`)
 =======================  ==================================================================
 joint step               the largest joint angle change in one time step (rad)
 object step              the largest object rotation in one time step (rad, scipy's SO(3))
-inverse dynamics median  Pinocchio's RNEA on cubic splines through the nodes (one per phase,
-inverse dynamics max     rest to rest), at the nodes and the interval midpoints, against
+inverse dynamics median  Pinocchio's RNEA on a cubic spline through the nodes (clamped: rest
+inverse dynamics max     to rest), at the nodes and the interval midpoints, against
                          the torques the solution applies (with the contact forces'
                          Jacobian-transpose terms from Pinocchio's Jacobians in manipulation),
                          per joint normalised by the larger of its torque range in the phase
@@ -22,8 +22,8 @@ replay                   the reaching phase replayed open loop from rest: Pinocc
 torque oscillation       the grid-scale part of the torques: the largest
                          ``|tau_n - (tau_n-1 + tau_n+1)/2|`` within each phase over the joint's range
 object translation       the object's Newton equation by finite differences of its centre,
-                         from the node after closure (where its support may still act) to
-                         the end (at rest: a half step), relative to its weight
+                         from the node where it leaves its support (``support_steps`` after
+                         closure) to the end (at rest: a half step), relative to its weight
 object rotation          its Euler equation by finite differences on SO(3) (body angular
                          velocities from ``log(R_n^T R_n+1) / h``, inertia of the shape
                          written out here), relative to weight x its smallest half-extent
@@ -45,6 +45,8 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from dmocc import contact_audit
+
 # Limits of issue 22's acceptance (radians for the steps, fractions for the rest).
 LIMITS = {
     "joint step": np.radians(10.0),
@@ -55,8 +57,22 @@ LIMITS = {
     "torque oscillation": 0.10,
     "object translation": 1e-3,
     "object rotation": 1e-3,
+    # issue 23's acceptance (dmocc.contact_audit): m, ratios, rad
+    "penetration": 1e-5,  # 0 mm, with coal's and the solver's 0.01 mm as numerical zero
+    "contact patch penetration": 1e-3,
+    "friction cone (object normal)": 1.0,
+    "friction cone (digit normal)": 1.0,
+    "edge margin": 1e-6,  # m inside the scenario's edge margin (solver tolerance)
+    "soft contact axis": np.radians(2.0),
+    "torsional friction": 1.0,
 }
-_UNITS = {"joint step": "deg", "object step": "deg", "replay": "deg"}
+# the motion's checks (issue 22) and the contacts' (issue 23, dmocc.contact_audit)
+DYNAMICS_CHECKS = ("joint step", "object step", "inverse dynamics median", "inverse dynamics max", "replay",
+                   "torque oscillation", "object translation", "object rotation")
+CONTACT_CHECKS = tuple(name for name in LIMITS if name not in DYNAMICS_CHECKS)
+_UNITS = {"joint step": "deg", "object step": "deg", "replay": "deg", "soft contact axis": "deg",
+          "penetration": "mm", "contact patch penetration": "mm", "edge margin": "mm"}
+_SCALE = {"deg": np.degrees, "mm": lambda v: 1e3 * v}
 _TORQUE_FLOOR = 0.01  # fraction of the torque bound below which a joint's torque range is not resolved
 
 
@@ -75,8 +91,9 @@ class Check:
 
     def formatted(self) -> str:
         unit = _UNITS.get(self.name)
-        if unit == "deg":
-            return f"{np.degrees(self.value):.2f} deg (<= {np.degrees(self.limit):.0f})"
+        if unit:
+            scale = _SCALE[unit]
+            return f"{scale(self.value):.2f} {unit} (<= {scale(self.limit):.2g})"
         return f"{self.value:.3g} (<= {self.limit:.3g})"
 
 
@@ -136,6 +153,12 @@ class _Motion:
     mass: float
     inertia: np.ndarray  # (3,) principal moments of the object about its directors
     size: float  # m: the object's smallest half-extent
+    support: int  # manipulation steps the object stays on its support (1 in older files)
+    object_spec: dict  # the scenario's [object] table
+    friction: float
+    torsional_friction: float
+    edge_margins: np.ndarray  # (n_c,) m
+    soft: bool
 
 
 def _object_inertia(spec: dict) -> tuple[np.ndarray, float]:
@@ -187,7 +210,10 @@ def _motion(solution, model=None) -> _Motion:
                    force=np.asarray(d["contact_force"], float), spin=spin,
                    o_obj=np.asarray(v.get("o_obj", np.zeros((nc, 3))), float), rho=np.asarray(v["rho"], float),
                    bodies=[model.body(b) for b in info["contacts"]], mass=float(info["object"]["mass"]),
-                   inertia=inertia, size=size)
+                   inertia=inertia, size=size, support=int(info.get("support_steps", 1)),
+                   object_spec=dict(info["object"]), friction=float(info["friction"]),
+                   torsional_friction=float(info.get("torsional_friction", 0.0)),
+                   edge_margins=np.asarray(info.get("edge_margins", np.zeros(nc)), float), soft=rows == 4)
 
 
 def _rotation(q12: np.ndarray) -> np.ndarray:
@@ -250,41 +276,35 @@ def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-class _PhaseSplines:
-    """The joint trajectory as one clamped cubic spline per phase (at rest at the start and
-    at the end, not-a-knot at the closure node, where the contact forces set in and the
-    acceleration may jump)."""
+class _Spline:
+    """The joint trajectory as one clamped cubic spline through all nodes (at rest at the
+    start and at the end). The contacts close at zero force and the joint accelerations
+    are bounded at every node, so the motion has no kink at the closure node; a spline per
+    phase would extrapolate each phase's acceleration to it instead."""
 
     def __init__(self, m: _Motion):
-        k = m.nk
-        self.t_k = m.t[k]
-        self.parts = [CubicSpline(m.t[:k + 1], m.theta[:k + 1], axis=0, bc_type=("clamped", "not-a-knot")),
-                      CubicSpline(m.t[k:], m.theta[k:], axis=0, bc_type=("not-a-knot", "clamped"))]
+        self.spline = CubicSpline(m.t, m.theta, axis=0, bc_type="clamped")
 
     def __call__(self, t: float, order: int = 0) -> np.ndarray:
-        return self.parts[int(t > self.t_k)](t, order)
+        return self.spline(t, order)
 
 
 def inverse_dynamics_errors(m: _Motion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Normalised |RNEA - applied| per sample and joint, with the samples' times and
     phases (0 reaching, 1 manipulation). Samples: nodes 1..N-1 and the interval midpoints.
 
-    At the closure node the discrete equation is the step-weighted mean of the two phases'
-    (``h_k / 2`` of reaching, ``h_m / 2`` of manipulation, whose contact impulse the
-    trapezoidal rule takes over half a step, ``dmocc.grasp``): RNEA takes the same mean of
-    the two phases' accelerations, and the contact force counts with ``(h_m / 2) / h_avg``."""
+    At the closure node the contact force counts with ``(h_m / 2) / h_avg``: the trapezoidal
+    rule takes it over the half step of manipulation (zero in solutions whose contacts close
+    at zero force, ``dmocc.grasp``)."""
     model = m.model.pin_model
     data = model.createData()
-    spline = _PhaseSplines(m)
+    spline = _Spline(m)
     tau_nodes, tau_mid = node_torques(m), midpoint_torques(m)
     h = np.diff(m.t)
     samples = []  # (time, applied torque, phase, acceleration)
     for n in range(1, len(m.t) - 1):
         applied = tau_nodes[n].copy()
         acc = spline(m.t[n], 2)
-        if n == m.nk:
-            w = h[n] / (h[n - 1] + h[n])
-            acc = (1.0 - w) * spline.parts[0](m.t[n], 2) + w * spline.parts[1](m.t[n], 2)
         if n >= m.nk:
             weight = (h[n] / 2) / ((h[n - 1] + h[n]) / 2) if n == m.nk else 1.0
             applied += _contact_generalised_force(m, data, m.theta[n], n, weight)
@@ -342,7 +362,7 @@ def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.nd
     data = model.createData()
     nv = model.nv
     t_k = m.t[m.nk]
-    spline = _PhaseSplines(m)
+    spline = _Spline(m)
 
     def rhs(t, x):
         return np.concatenate([x[nv:], pin.aba(model, data, x[:nv], x[nv:], _torque_at(m, t))])
@@ -352,7 +372,7 @@ def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.nd
     states = {}
     for n in range(m.nk):
         a, b = m.t[n], m.t[n + 1]
-        inside = [t for t in targets if a < t <= b + 1e-12]
+        inside = [min(t, b) for t in targets if a < t <= b + 1e-12]
         sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=1e-10, atol=1e-12,
                         t_eval=inside if inside else None)
         for t, col in zip(inside, sol.y.T[:len(inside)]):
@@ -369,11 +389,11 @@ def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.nd
 # ---------------------------------------------------------------------------- object
 def object_balance(m: _Motion, gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Newton and Euler residuals of the object by finite differences (N and N m) at the
-    nodes where it is free: from the node after closure (at the closure node its support
-    may still carry it) to N, where it is at rest (a half step there); the contact
+    nodes where it is free: from ``k + support_steps`` (before that its support may carry
+    it) to N, where it is at rest (a half step there); the contact
     forces and moments of the solution (soft contacts: the moment about ``d3 x o``),
     body-frame angular velocities from SO(3) logarithms, the shape's principal inertia."""
-    k, N = m.nk + 1, len(m.t) - 1
+    k, N = m.nk + m.support, len(m.t) - 1
     x = m.q_obj[:, :3]
     R = [_rotation(q) for q in m.q_obj]
     data = m.model.pin_model.createData()
@@ -445,9 +465,19 @@ def audit(solution, model=None) -> AuditReport:
     t_res = np.linalg.norm(trans, axis=1) / weight
     r_res = np.linalg.norm(rot, axis=1) / (weight * m.size)
     checks.append(Check("object translation", float(t_res.max()), LIMITS["object translation"],
-                        f"node {m.nk + 1 + int(np.argmax(t_res))}"))
+                        f"node {m.nk + m.support + int(np.argmax(t_res))}"))
     checks.append(Check("object rotation", float(r_res.max()), LIMITS["object rotation"],
-                        f"node {m.nk + 1 + int(np.argmax(r_res))}"))
+                        f"node {m.nk + m.support + int(np.argmax(r_res))}"))
+    for name, (depth, where) in contact_audit.penetration(m, _Spline(m)).items():
+        checks.append(Check(name, depth, LIMITS[name], where))
+    contacts = contact_audit.contact_checks(m)
+    for name in ("friction cone (object normal)", "friction cone (digit normal)"):
+        checks.append(Check(name, contacts[name][0], LIMITS[name], contacts[name][1]))
+    edge, where = contacts["edge distance"]
+    checks.append(Check("edge margin", max(0.0, -edge), LIMITS["edge margin"],
+                        f"{where}: {1e3 * edge:+.2f} mm beyond the margin" if np.isfinite(edge) else "no edges"))
+    for name in ("soft contact axis", "torsional friction"):
+        checks.append(Check(name, contacts[name][0], LIMITS[name], contacts[name][1] if m.soft else "hard contacts"))
     return AuditReport(solution.scenario, solution.objective, checks, details)
 
 
@@ -471,15 +501,15 @@ def audit_table(reports: list[tuple[str, AuditReport]]) -> str:
         cells = []
         for n in names:
             c = r.check(n)
-            value = f"{np.degrees(c.value):.1f}" if n in _UNITS else f"{c.value:.2g}"
+            value = f"{_SCALE[_UNITS[n]](c.value):.{1 if _UNITS[n] == 'deg' else 2}f}" if n in _UNITS else f"{c.value:.2g}"
             cells.append(value if c.passed else f"**{value}**")
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {'passes' if r.passed else 'fails'} |")
     return "\n".join(lines)
 
 
 def _limit_text(name: str) -> str:
-    limit = LIMITS[name]
-    return f"{np.degrees(limit):.0f} deg" if name in _UNITS else f"{limit:g}"
+    limit, unit = LIMITS[name], _UNITS.get(name)
+    return f"{_SCALE[unit](limit):.2g} {unit}" if unit else f"{limit:g}"
 
 
 def write_audit(reports: list[tuple[str, AuditReport]], out: Path) -> Path:

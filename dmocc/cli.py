@@ -155,6 +155,29 @@ def _audit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _refine(args: argparse.Namespace) -> int:
+    from dmocc.refine import refine, report
+    from dmocc.scenario import load
+
+    if args.levels < 2:
+        print(f"dmocc: --levels must be at least 2 (a coarse and a finer grid), got {args.levels}", file=sys.stderr)
+        return 2
+    try:
+        scenario = load(args.scenario)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    solutions, changes = refine(scenario, args.objective, args.levels, args.out,
+                                log=lambda line: print(line, file=sys.stderr, flush=True))
+    print(report(scenario, args.objective, solutions, changes))
+    if args.out:
+        print(f"wrote {Path(args.out) / 'refine.md'}, refine.json and level_*/")
+    if not all(s.success for s in solutions):
+        print("dmocc: a level failed to solve", file=sys.stderr)
+        return 1
+    return 0 if changes[-1].converged() else 1
+
+
 def _thumb_workspace(args: argparse.Namespace) -> int:
     from dmocc import thumb_workspace as tw
 
@@ -347,14 +370,36 @@ def build_parser() -> argparse.ArgumentParser:
                                    "rotation per time step (joints, object), Pinocchio's RNEA against the applied "
                                    "torques (with the contact forces), an open-loop replay of the reach with "
                                    "Pinocchio's ABA and scipy's DOP853, the grid-scale oscillation of the "
-                                   "torques, the object's Newton-Euler balance by finite differences. Prints a "
-                                   "verdict per solution and a table, writes audit.json in PATH; exits 1 if any "
-                                   "solution fails. Limits (issue 22's acceptance): steps 10 deg, inverse "
-                                   "dynamics median 2 % and largest 10 % of a joint's torque range (at least 1 % "
-                                   "of its bound), replay 3 deg at closure, oscillation 10 %, object residuals "
-                                   "1e-3 of its weight (and weight x smallest half-extent).")
+                                   "torques, the object's Newton-Euler balance by finite differences; and the "
+                                   "contacts: coal's penetration of every collision geometry of the hand at every "
+                                   "node and three instants between nodes, the friction cones about the object's "
+                                   "and the digit's normals, the contacts' distance from their face's edges, a "
+                                   "soft contact's spin axis and torsional friction. Prints a verdict per "
+                                   "solution and a table, writes audit.json in PATH; exits 1 if any solution "
+                                   "fails. Limits (issues 22 and 23): steps 10 deg, inverse dynamics median 2 % "
+                                   "and largest 10 % of a joint's torque range (at least 1 % of its bound), replay "
+                                   "3 deg at closure, oscillation 10 %, object residuals 1e-3 of its weight (and "
+                                   "weight x smallest half-extent); penetration 0 mm (0.01 mm numerical), 1 mm "
+                                   "within 5 mm of a contact point; cone ratios 1; edge margin; spin axis 2 deg.")
     p.add_argument("path", help="a solution directory (metadata.json) or a study directory")
     p.set_defaults(func=_audit)
+
+    p = sub.add_parser("refine", help="mesh refinement: one objective at N, 2N, 4N nodes per phase",
+                       description="Solve a scenario for one objective on its default grid (J0 from the kinematic "
+                                   "guess, then the objective from J0), then with 2, 4, ... times the nodes per "
+                                   "phase, each level from the coarser solution interpolated onto its grid. The "
+                                   "per-step bounds are rescaled so that every level poses the same continuous "
+                                   "problem (rotation per step / f, its change / f^2, support steps x f). Prints "
+                                   "each level's objective, durations and audit verdict, and the changes between "
+                                   "levels (objective and durations in %, joints RMS and largest in deg, torques "
+                                   "over their range); exits 1 unless the last refinement changes the objective "
+                                   "and durations by < 5 % and the joints by < 2 deg RMS (issue 22). The finest "
+                                   "level (4N = 80 + 80 nodes) takes minutes.")
+    p.add_argument("scenario", help="scenario name or .toml file")
+    p.add_argument("--objective", default="J2", choices=["J0", "J1", "J2", "J3", "J4"], help="default J2")
+    p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")
+    p.add_argument("--out", help="directory for level_<L>/ solutions, refine.md and refine.json")
+    p.set_defaults(func=_refine)
 
     p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",
                        description="For each thumb model (base, variant_1..4, universal; urdf/thumb_*.urdf) and each "

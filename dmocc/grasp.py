@@ -14,8 +14,9 @@ theta      (N+1, nu)        joint angles (the hand configuration is
 tau        (N+1, nu)        joint torques at the nodes (N m), linear between them
 T          (2,)             phase durations ``T_k, T_m`` (s)
 q_obj      (N_m, 12)        object configurations at nodes ``k+1..N``
-                            (nodes ``0..k`` are fixed by eq. 4.43, and node
-                            ``k+1`` too: the support holds it for one step)
+                            (nodes ``0..k`` are fixed by eq. 4.43, and nodes
+                            ``k+1..k+S`` too: the support holds it for the
+                            ``S = support_steps`` in which the forces build up)
 lam        (N_m+1, n_lam)   contact multipliers at nodes ``k..N`` (zero at ``k``:
                             the contacts close at zero force)
 rho        (n_c, 3)         contact points on the digits
@@ -23,6 +24,16 @@ rho_obj    (n_c, 3)         contact points on the object (eq. 3.18 holds through
                             the closure constraint at node ``k``)
 o_obj      (n_c, 3)         soft contacts only: the object-fixed tangent of eq. 3.19
 =========  ===============  ===================================================
+
+Beyond the thesis, so that a solution is a motion a hand could make (``dmocc.audit``
+checks each from outside the OCP): every joint and the object turn by at most
+``max_step_rotation`` per step and change that by at most ``max_step_acceleration`` from
+one step to the next, and that change by at most ``max_step_jerk`` (from rest and into rest); the contacts close at zero force and the
+object's support holds it for ``support_steps`` while the forces build up; from the closure
+on, each contact digit's normal stays on the object's (``contact alignment``) and every
+phalanx stays out of the object (``digit clearance``, at every node, at the closure and at
+the start posture); contact points keep ``edge_margin`` from their face's edges; small
+smoothing terms on the torque and contact-force rates in every objective.
 
 Lifting the joint angles (instead of eliminating the configurations by the
 recursion ``q_n+1 = Fd(u_n+1, q_n)``) keeps the KKT system sparse; the DEL
@@ -51,18 +62,24 @@ from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_
 from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
-from hand_models.objects import Box, default_face
+from hand_models.objects import Box, Cylinder, default_face
 from hand_models.loading import BUNDLED
 
 OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
-# Weight of the smoothing term (the torque rate of every joint over its bound, scaled by its
-# value at the start) in every objective. Without it J0, J1, J3 and J4 leave the torques free
-# between what the nodes need: the tip pinch at N_k = N_m = 20 had torques off the motion's
-# inverse dynamics by up to 97 % of their range (J0) and a replayed reach 470 deg off at
-# closure; with 1e-2 the median error fell to 0.05 % and the replay at half the reach to 1-2 deg
-# (1e-3: the same medians, twice the replay errors).
+# Weight of each of the two smoothing terms (the torque rate of every joint over its torque
+# scale, the contact forces' rate over the object's weight; each scaled by its value at the
+# start) in every objective. Without them J0, J1, J3 and J4 leave the torques free between what
+# the nodes need: the tip pinch at N_k = N_m = 20 had torques off the motion's inverse dynamics
+# by up to 97 % of their range (J0) and a replayed reach 470 deg off at closure; with the torque
+# rate over the bounds at 1e-2 the median error fell to 0.05 % and the replay at half the reach
+# to 1-2 deg (1e-3: the same medians, twice the replay errors). Over the bounds (20 N m for the
+# forearm, 1 N m for a thumb joint that works with 0.02 N m) the light joints' torques were
+# hardly smoothed: they jumped at closure (RNEA 30-60 % off there); over the spread of their
+# gravity torques over the joint ranges 12 %, but the forearm (a 5 N m spread, 0.3 N m used in
+# a pinch) then spiked at closure in J2 (RNEA 28 %); hence the torques' range along the guess.
 SMOOTHING = 1e-2
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
+_CONTACT_DEPTH = 0.5e-3  # m: how far a contact digit's clearance rows may go below zero (its axis is one radius off)
 _CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
 OBJECTIVE_NAMES = {
     "J0": "unity (feasibility), eq. 4.46",
@@ -155,6 +172,10 @@ class GraspProblem:
         self.nk, self.nm = sc.nodes_reaching, sc.nodes_manipulation
         self.N = self.nk + self.nm
         self.nc = len(sc.contacts)
+        self.support = sc.support_steps
+        if not 1 <= self.support <= self.nm - 2:
+            raise ValueError(f"scenario {sc.source or sc.name}: support_steps must be 1 to nodes_manipulation - 2 "
+                             f"({self.nm - 2}), not {self.support}")
         self.rows = 3 if sc.contact_model == "hard" else 4
         self.n_lam = self.rows * self.nc
         for c in sc.contacts:
@@ -172,13 +193,22 @@ class GraspProblem:
         self.forearm = np.array([n.startswith("forearm") for n in self.joint_names])
         self.obj_mech = object_mechanics(self.obj, model.gravity)
         self.faces = [c.face or default_face(self.obj) for c in sc.contacts]
+        self.edge_margins = self._edge_margins()
         self.obj_rotation = orientation_from_spec(sc.object)
         self.closure = self._closure_posture()
         self.q_obj_start = self.obj.director_q(self.closure["object_position"], self.obj_rotation)
         self.theta_start = self._start_posture()
+        self.torque_scale = self._torque_scale()
         self._build()
         self.build_time = time.perf_counter() - t0
         self.solver_build_time: dict[str, float] = {}
+
+    def _torque_scale(self) -> np.ndarray:
+        """Per joint: the range of its torque along the default initial guess (the static
+        gravity torques of the kinematic grasp motion), at least 1 % of its torque bound
+        (N m): the torques this task works with, the scale the audit judges them by."""
+        tau = self.default_initial_guess()["tau"]
+        return np.maximum(np.ptp(tau, axis=0), 0.01 * self.torque_bounds)
 
     # ------------------------------------------------------------------ helpers
     def joint_index(self, name: str) -> int:
@@ -217,8 +247,10 @@ class GraspProblem:
         in, those rows make the constraint Jacobian rank-deficient (by one row per node and
         shared body), which IPOPT can only regularise. So the second contact keeps its
         position error ``e`` along the object normal ``n`` and along ``n x d/|d|`` (``d`` from
-        the first contact to it): two rows. The contact forces are unchanged (three
-        multipliers per contact in the DEL equations, from the full rows)."""
+        the first contact to it): two rows; on a box face only the second, since the first
+        contact's alignment rows (``_alignment_rows``) keep the digit's line of contact, and
+        the second point, in the face. The contact forces are unchanged (three multipliers
+        per contact in the DEL equations, from the full rows)."""
         shared = self._shared_bodies() if held else {}
         rows = []
         for c in range(self.nc):
@@ -227,13 +259,77 @@ class GraspProblem:
             if c in shared:
                 d = x - self._digit(q, shared[c], rho[shared[c], :].T)[0]
                 n = self.obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])[:, 0]
-                rows.append(ca.vertcat(ca.dot(n, e), ca.dot(ca.cross(n, d), e) / ca.norm_2(d)))
+                if not isinstance(self.obj, Box):
+                    rows.append(ca.dot(n, e))
+                # (on a flat face the first contact's alignment rows keep the digit's line of
+                # contact in the face, and the second point with it: its row along n is implied)
+                rows.append(ca.dot(ca.cross(n, d), e) / ca.norm_2(d))
                 continue
             rows.append(e)
             if self.rows == 4:
                 o = o_obj[c, 0] * qo[3:6] + o_obj[c, 1] * qo[6:9] + o_obj[c, 2] * qo[9:12]
                 rows.append(ca.dot(qb[9:12], o))
         return ca.vertcat(*rows)
+
+    def _alignment_rows(self, q, qo, rho, rho_o):
+        """``n_digit . t = n_digit . o = 0`` for the object's contact tangents ``t, o``: the
+        digit's surface normal (eq. 4.38) along the object's normal at the contact point.
+        Rigid surfaces that touch without entering each other share their normal; the
+        thesis' tangential angle (eq. 4.40, >= 150 deg) at the closure node only let the
+        digits pivot about their contact points into the object (up to 11.5 mm). Held from
+        the closure node to the end, as a path constraint (no force: the hand's torques keep
+        the digits from rolling). It also keeps a soft contact's constrained axis ``d3 x o``
+        (eq. 3.19) exactly on the normal, since ``d3`` is normal to the digit's. A second
+        contact on one body follows (both points on one face and one digit generatrix)."""
+        shared = self._shared_bodies()
+        rows = []
+        for c in range(self.nc):
+            if c in shared:
+                continue
+            _, n, _ = self._digit(q, c, rho[c, :].T)
+            frame = self.obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])
+            rows += [ca.dot(n, frame[:, 1]), ca.dot(n, frame[:, 2])]
+        return ca.vertcat(*rows)
+
+    def _clearance_rows(self, q, qo) -> tuple:
+        """The digits' collision cylinders kept out of the object (rows >= lower): points on
+        each phalanx axis keep the phalanx radius from the solid (``clearance``, a smooth
+        signed distance), spaced so that an edge of the object between two of them enters by
+        at most ``_CLEARANCE_DEPTH``; the rows keep that much more, so nothing enters between
+        them either. From the closure on, a contact digit's axis is one radius from the object
+        at its contact point, so its rows may then go ``_CONTACT_DEPTH`` below zero (the
+        returned lower bounds; while the hand reaches, ``_build`` raises theirs)."""
+        contact_links = {c.body for c in self.scenario.contacts}
+        rows, lower = [], []
+        for b in self.model.bodies:
+            if b.cylinder is None or b.link.startswith(("forearm", "wrist", "palm")):
+                continue
+            radius, half = b.cylinder
+            spacing = 2.0 * np.sqrt(2.0 * radius * _CLEARANCE_DEPTH - _CLEARANCE_DEPTH**2)
+            qb = q[12 * b.index:12 * b.index + 12]
+            for s in np.linspace(-1.0, 1.0, int(np.ceil(2.0 * half / spacing)) + 1):
+                rows.append(self.obj.clearance(qo, qb[0:3] + s * half * qb[9:12]) - radius)
+                lower.append(-_CONTACT_DEPTH if b.link in contact_links else _CLEARANCE_DEPTH)
+        return ca.vertcat(*rows), np.array(lower)
+
+    def _edge_margins(self) -> list[float]:
+        """Per contact: how far its point on the object keeps from the face's edges (m)."""
+        out = []
+        for c, spec in enumerate(self.scenario.contacts):
+            margin = self.scenario.edge_margin
+            if isinstance(self.obj, Box):
+                k, _ = self.obj._face(self.faces[c])
+                narrowest = min(h for j, h in enumerate(self.obj.half_extents) if j != k)
+            elif isinstance(self.obj, Cylinder):
+                narrowest = self.obj.half_length
+            else:
+                narrowest = np.inf
+            if margin < 0 or margin >= narrowest:
+                raise ValueError(f"scenario {self.scenario.source or self.scenario.name}: edge_margin {margin:g} m "
+                                 f"leaves no room on face {self.faces[c]!r} of contacts[{c}] (half width "
+                                 f"{narrowest:g} m)")
+            out.append(float(margin))
+        return out
 
     def _shared_bodies(self) -> dict[int, int]:
         """Contacts on a digit body that an earlier contact is on already: ``{c: first}``."""
@@ -249,8 +345,20 @@ class GraspProblem:
     def _closure_posture(self) -> dict:
         """A kinematic grasp posture: joint angles, contact points (and the object position
         when the scenario says ``position = "auto"``) satisfying the closure constraints,
-        with the finger joints as comfortable as possible (a small NLP)."""
-        sc, model, obj = self.scenario, self.model, self.obj
+        with the finger joints as comfortable as possible (a small NLP). Solved twice: with
+        the contact constraints alone, then from there with the digits' alignment and
+        clearance at the closure and at the start posture (the start opens the digits of
+        this posture, so it must clear the object too). The clearance rows enter first with
+        slacks at an exact (l1) penalty, which finds a clear posture where one starting
+        inside the object would stall (the palmar pinch), then without them."""
+        posture = self._solve_closure(None, "contacts")
+        for stage in ("alignment", "elastic", "clearance"):
+            posture = self._solve_closure(posture, stage)
+        return posture
+
+    def _solve_closure(self, start: dict | None, stage: str) -> dict:
+        sc, model = self.scenario, self.model
+        full = start is not None
         prog = MathematicalProgram("closure posture")
         span = self.upper - self.lower
         mid = (self.upper + self.lower) / 2
@@ -263,10 +371,22 @@ class GraspProblem:
         rho, rho_o = self._contact_point_variables(prog)
         q = self._phi(theta)
         qo = ca.vertcat(pos, ca.vec(ca.DM(self.obj_rotation)))
-        self._closure_constraints(prog, q, qo, rho, rho_o, theta)
+        self._closure_constraints(prog, q, qo, rho, rho_o, theta, geometry=stage)
+        if stage in ("elastic", "clearance"):
+            rows, _ = self._clearance_rows(self._phi(self._start_from(theta)), qo)
+            if stage == "elastic":
+                rows = rows + _elastic_slack(prog, rows.shape[0], "start")
+            prog.add_constraint(rows, _CLEARANCE_DEPTH, np.inf, group="digit clearance", label="start posture")
         weights = np.where(self.arm, 0.3, 1.0)
         prog.add_cost(0.5 * ca.sumsqr(weights * (theta - ref) / span), "comfort")
-        if auto:
+        prog.add_cost(0.5 * ca.sumsqr(self._off_centre(rho_o)), "contacts off their faces' centres")
+        if full:
+            prog.set_initial_guess(theta, start["theta"])
+            prog.set_initial_guess(rho, start["rho"])
+            prog.set_initial_guess(rho_o, start["rho_obj"])
+            if auto:
+                prog.set_initial_guess(pos, start["object_position"])
+        elif auto:
             # a first guess for the object: between the contact areas of the reference posture
             q_mid = np.asarray(self._phi(ca.DM(ref))).ravel()
             centre = np.mean([np.asarray(self._digit(q_mid, c, np.zeros(3))[0]).ravel() for c in range(self.nc)],
@@ -274,11 +394,25 @@ class GraspProblem:
             prog.set_initial_guess(pos, centre)
         result = prog.solve(options={"tol": 1e-10})
         if not result.success:
-            raise RuntimeError(f"scenario {sc.name}: no kinematic closure posture found ({result.status}); "
+            raise RuntimeError(f"scenario {sc.name}: no kinematic closure posture found"
+                               f"{'' if stage == 'contacts' else ' with the ' + stage + ' constraints'} ({result.status}); "
                                f"worst constraint: {result.violations()[0]}")
         return {"theta": result.value("theta"),
                 "object_position": result.value("position") if auto else np.asarray(sc.object["position"], float),
                 "rho": result.value("rho"), "rho_obj": result.value("rho_obj")}
+
+    def _off_centre(self, rho_o):
+        """Per contact, how far its object point is from the middle of its face (a box face's
+        centre, a cylinder's mid-length), over the face's half widths: the kinematic closure
+        prefers centred contacts, away from edges."""
+        rows = []
+        for c in range(self.nc):
+            if isinstance(self.obj, Box):
+                k, _ = self.obj._face(self.faces[c])
+                rows += [rho_o[c, j] / self.obj.half_extents[j] for j in range(3) if j != k]
+            elif isinstance(self.obj, Cylinder):
+                rows.append(rho_o[c, 2] / self.obj.half_length)
+        return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
     def _contact_point_variables(self, prog):
         """The contact points on the digits ``rho`` (in the body's directors, on its cylinder
@@ -309,27 +443,47 @@ class GraspProblem:
         rho_o = prog.new_variables("rho_obj", (self.nc, 3), -1.0, 1.0, 0.0)
         return rho, rho_o
 
-    def _closure_constraints(self, prog, q, qo, rho, rho_o, theta):
+    def _closure_constraints(self, prog, q, qo, rho, rho_o, theta, geometry: str = "clearance"):
         """Constraints at the closure node: contact points coincide and lie on both
         surfaces (3.9-3.11, 3.31-3.36), normal and tangential angles (4.39, 4.40),
-        contact height (4.41), finger coupling (4.44)."""
+        contact height (4.41), finger coupling (4.44); ``geometry``: "contacts" (these
+        only), "alignment" (and the digits aligned with the object's normals), "elastic"
+        (and the digits' clearance with slacks) or "clearance" (and the digits clear of
+        the object)."""
         sc, obj = self.scenario, self.obj
         task = sc.task
         normals = []
+        shared = self._shared_bodies() if geometry != "contacts" and isinstance(obj, Box) else {}
         for c in range(self.nc):
             x, n, _ = self._digit(q, c, rho[c, :].T)
             r = self.model.body(sc.contacts[c].body).cylinder[0]
-            prog.add_constraint(rho[c, 0] ** 2 + rho[c, 1] ** 2 - r**2, group="digit surface", label=f"contact {c}")
             prog.add_constraint(x - obj.point(qo, rho_o[c, :].T), group="contact closure", label=f"contact {c}")
-            prog.add_constraint(obj.surface_constraint(rho_o[c, :].T, self.faces[c]), group="object surface",
-                                label=f"contact {c}")
-            prog.add_constraint(obj.surface_limits(rho_o[c, :].T, self.faces[c]), -np.inf, 0.0,
+            if c in shared:
+                # a second contact of a digit on a flat face, the digit aligned with the face at the
+                # first: both lie on the digit's line of contact with the face. (On the cylinder and
+                # on the face plane instead, the two surfaces would meet tangentially there, and
+                # their rows' gradients would be parallel.)
+                prog.add_constraint(rho[c, 0:2] - rho[shared[c], 0:2], group="digit surface",
+                                    label=f"contact {c} on the line of contact {shared[c]}")
+            else:
+                prog.add_constraint(rho[c, 0] ** 2 + rho[c, 1] ** 2 - r**2, group="digit surface",
+                                    label=f"contact {c}")
+                prog.add_constraint(obj.surface_constraint(rho_o[c, :].T, self.faces[c]), group="object surface",
+                                    label=f"contact {c}")
+            prog.add_constraint(obj.surface_limits(rho_o[c, :].T, self.faces[c], self.edge_margins[c]), -np.inf, 0.0,
                                 group="object surface limits", label=f"contact {c}")
             n_obj = obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])[:, 0]
             if "tangential_angle" in task:
                 prog.add_constraint(ca.dot(n, n_obj) - np.cos(np.radians(task["tangential_angle"])), -np.inf, 0.0,
                                     group="tangential angle", label=f"contact {c}")
             normals.append(n)
+        if geometry != "contacts":
+            prog.add_constraint(self._alignment_rows(q, qo, rho, rho_o), group="contact alignment", label="closure")
+        if geometry in ("elastic", "clearance"):
+            rows, lower = self._clearance_rows(q, qo)
+            if geometry == "elastic":
+                rows = rows + _elastic_slack(prog, rows.shape[0], "closure")
+            prog.add_constraint(rows, lower, np.inf, group="digit clearance", label="closure")
         if "normal_angle" in task:
             thumbs = [c for c, s in enumerate(sc.contacts) if s.role == "thumb"]
             fingers = [c for c, s in enumerate(sc.contacts) if s.role != "thumb"]
@@ -346,17 +500,20 @@ class GraspProblem:
             prog.add_constraint(theta[dip] - 2.0 / 3.0 * theta[pip], group="finger coupling", label="closure")
 
     def _start_posture(self) -> np.ndarray:
-        """The initial posture: the closure posture with the digits opened to the
-        scenario's ``[start]`` angles (default: extended, 0 deg, within the limits)."""
-        theta = self.closure["theta"].copy()
-        for i, name in enumerate(self.joint_names):
-            if not self.arm[i]:
-                theta[i] = np.clip(0.0, self.lower[i], self.upper[i])
+        """The initial posture: the closure posture with the digits opened."""
+        return np.asarray(self._start_from(ca.DM(self.closure["theta"])), float).ravel()
+
+    def _start_from(self, theta):
+        """The start posture of a closure posture ``theta`` (numbers or SX): its arm joints,
+        the digits opened to the scenario's ``[start]`` angles (default: extended, 0 deg,
+        within the limits), DIP = 2/3 PIP (eq. 4.44)."""
+        values = [theta[i] if self.arm[i] else float(np.clip(0.0, self.lower[i], self.upper[i]))
+                  for i in range(len(self.joint_names))]
         for name, deg in self.scenario.start.items():
-            theta[self.joint_index(name)] = np.radians(deg)
+            values[self.joint_index(name)] = float(np.radians(deg))
         for pip, dip in self._coupled_pairs():
-            theta[dip] = 2.0 / 3.0 * theta[pip]
-        return theta
+            values[dip] = 2.0 / 3.0 * values[pip]
+        return ca.vertcat(*values)
 
     # ------------------------------------------------------------------ the program
     def _node_functions(self) -> dict[str, ca.Function]:
@@ -443,20 +600,11 @@ class GraspProblem:
             gaps.append(obj.clearance(q_ini, x) if isinstance(obj, Box) else obj.gap(q_ini, x, self.faces[c]))
             points.append(x)
         f["gap"] = ca.Function("gap", [q, rho], [ca.vertcat(*gaps)])
-        # the digits' collision cylinders stay out of the object while the hand reaches: points
-        # on each phalanx axis keep the phalanx radius from the solid, spaced so that an edge
-        # of the object between two of them enters by at most _CLEARANCE_DEPTH
-        clear = []
-        for b in model.bodies:
-            if b.cylinder is None or b.link.startswith(("forearm", "wrist", "palm")):
-                continue
-            radius, half = b.cylinder
-            spacing = 2.0 * np.sqrt(2.0 * radius * _CLEARANCE_DEPTH - _CLEARANCE_DEPTH**2)
-            qb = q[12 * b.index:12 * b.index + 12]
-            for s in np.linspace(-1.0, 1.0, int(np.ceil(2.0 * half / spacing)) + 1):
-                clear.append(obj.clearance(q_ini, qb[0:3] + s * half * qb[9:12]) - radius)
-        f["clearance"] = ca.Function("clearance", [q], [ca.vertcat(*clear)])
+        clear, self.clearance_lower = self._clearance_rows(q, qo)
+        f["clearance"] = ca.Function("clearance", [q, qo], [clear])
+        f["alignment"] = ca.Function("alignment", [q, qo, rho, rho_o], [self._alignment_rows(q, qo, rho, rho_o)])
         f["centroid"] = ca.Function("centroid", [q, rho], [sum(points) / nc])
+        f["points"] = ca.Function("points", [q, rho], [ca.vertcat(*points)])
         return f
 
     def _node_calls(self, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
@@ -484,7 +632,10 @@ class GraspProblem:
             "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
                                    [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
-            "clearance": ca.Function("hand_clearance", [th], [F["clearance"](q)]),
+            "landing": ca.Function("hand_landing", [th_p, th, rho],
+                                   [_per_contact_sumsqr(F["points"](q, rho) - F["points"](q_p, rho), self.nc)]),
+            "clearance": ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)]),
+            "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o], [F["alignment"](q, qo, rho, rho_o)]),
         }
 
     def _build(self) -> None:
@@ -504,7 +655,7 @@ class GraspProblem:
         if np.any(np.asarray(lo_final) > np.asarray(hi_final)) or np.any(np.abs(lo_final) > 3.0):
             raise ValueError(f"scenario {sc.name}: the [task] asks for a final object position outside +-3 m")
         qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
-        qo_lo[0] = qo_hi[0] = self.q_obj_start  # node k+1: still on its support (see below)
+        qo_lo[:self.support] = qo_hi[:self.support] = self.q_obj_start  # nodes k+1..k+S: on its support
         q_obj = prog.new_variables("q_obj", (nm, 12), qo_lo, qo_hi)
         lam_lo, lam_hi = np.full((nm + 1, self.n_lam), -50.0), np.full((nm + 1, self.n_lam), 50.0)
         lam_lo[0] = lam_hi[0] = 0.0  # node k: the contacts close at zero force
@@ -563,17 +714,33 @@ class GraspProblem:
 
         # --- object: fixed until closure (eq. 4.43). The contacts close at zero force (lam_k = 0):
         # the digits arrive at the object without an impact and their forces grow from zero, while
-        # the support carries the object over the first manipulation step (q_k+1 = q_k). From node
-        # k+1 on it moves under gravity and the contact forces only, starting at rest. (With the
-        # contact impulse at node k, the digits struck the object: the hand's velocity reversed in
-        # one step, and the object turned by the step bound in its first step.)
-        for n in range(k + 1, N):
+        # the support carries the object over the first S manipulation steps (q_k..q_k+S fixed).
+        # From node k+S on it moves under gravity and the contact forces only, starting at rest.
+        # (With the contact impulse at node k, the digits struck the object: the hand's velocity
+        # reversed in one step, and the object turned by the step bound in its first step.)
+        S = self.support
+        for n in range(k + S, N):
             prog.add_constraint(F["obj_del"](qo(n - 1), qo(n), qo(n + 1), dtm, qs[n], lm(n), rho, rho_o, o_obj),
                                 group="DEL object", label=f"node {n}")
         prog.add_constraint(F["obj_final"](qo(N - 1), qo(N), dtm, qs[N], lm(N), rho, rho_o, o_obj),
                             group="final momentum object", label=f"node {N}")
-        for n in range(k + 2, N + 1):
+        for n in range(k + S + 1, N + 1):
             prog.add_constraint(internal_constraints(qo(n)), group="object internal", label=f"node {n}")
+
+        # --- the load moves from the support to the digits while the support holds the object, as
+        # a smooth transfer: its reaction R_n = -(sum of the contact forces) + m g goes from the whole
+        # weight at node k (and before) to zero at node k+S (the object's own equation holds there)
+        # and after, each component of R_n+1 - 2 R_n + R_n-1 within +-6 W / S^2 (an S-shaped transfer
+        # needs 4 W / S^2).
+        # Without it the digits took half the weight in the step of lift-off, and the forearm's
+        # torque stepped with it (oscillation 0.34-0.41 of its range, tip pinch J2).
+        weight_vec = -self.obj.mass * np.asarray(model.gravity, float)
+        reaction = ([ca.DM(weight_vec)] + [-(sum(lm(n)[self.rows * c:self.rows * c + 3] for c in range(nc)))
+                                           + weight_vec for n in range(k, k + S)] + [ca.DM.zeros(3)] * 2)
+        bound = 6.0 * np.linalg.norm(weight_vec) / S**2  # per component: linear rows, which IPOPT takes
+        for j in range(1, S + 2):  # in its stride (as one norm row per node, J0 took 360 iterations, not 81)
+            prog.add_constraint(reaction[j + 1] - 2 * reaction[j] + reaction[j - 1], -bound, bound,
+                                group="load transfer", label=f"node {k + j - 1}")
 
         # --- contacts: closed from node k on; forces push and stay in the friction cones
         self._closure_constraints(prog, qs[k], q_ini, rho, rho_o, th(k))
@@ -586,6 +753,11 @@ class GraspProblem:
             prog.add_constraint(cone, 0.0, np.inf, group="friction cone", label=f"node {n}")
             if self.rows == 4:
                 prog.add_constraint(tors, 0.0, np.inf, group="torsional friction", label=f"node {n}")
+            # the digits neither enter the object nor tilt into it about their contact points
+            # (the closure node's rows are in _closure_constraints)
+            add_call(E["clearance"], self.clearance_lower, np.inf, args=(th(n), qo(n)), group="digit clearance",
+                     label=f"node {n}")
+            add_call(E["alignment"], args=(th(n), qo(n), rho, rho_o), group="contact alignment", label=f"node {n}")
         if self.rows == 4:
             q_k = qs[k]
             for c in range(nc):
@@ -599,10 +771,21 @@ class GraspProblem:
         # (digit clearance >= 0), finger coupling
         for n in range(1, k):
             add_call(E["gap"], 0.0, np.inf, args=(th(n), rho), group="gap", label=f"node {n}")
-            add_call(E["clearance"], 0.0, np.inf, args=(th(n),), group="digit clearance", label=f"node {n}")
+            # every row clear by _CLEARANCE_DEPTH; the contact digits by 0 over the landing steps,
+            # where their contact points come within landing_step of the object
+            landing = n >= k - sc.landing_steps
+            lower = np.where(self.clearance_lower < 0, 0.0 if landing else _CLEARANCE_DEPTH, self.clearance_lower)
+            add_call(E["clearance"], lower, np.inf, args=(th(n), q_ini), group="digit clearance", label=f"node {n}")
         # from node 1: node 0 is the prescribed start posture (coupled by _start_posture), and a
         # row on fixed variables only is a zero row of the Jacobian IPOPT sees, which makes its
         # KKT matrices singular (tip_pinch_soft J0: the smallest singular value, 1.6e-13)
+        # the digits land on the object: over the last landing_steps reaching steps each contact
+        # point moves at most j * landing_step in the j-th step before closure (a deceleration of
+        # at most landing_step per step^2 onto the object, instead of a stop within one step while
+        # the support holds the object)
+        for j in range(1, min(sc.landing_steps, k) + 1):
+            add_call(E["landing"], -np.inf, (j * sc.landing_step) ** 2, args=(th(k - j), th(k - j + 1), rho),
+                     group="landing", label=f"step {k - j}")
         for n in range(1, k):
             for pip, dip in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - 2.0 / 3.0 * theta[n, pip], group="finger coupling",
@@ -617,10 +800,36 @@ class GraspProblem:
         for n in range(N):
             prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -step, step, group="joint step",
                                 label=f"step {n}")
-        for n in range(k + 1, N):  # trace(R_n^T R_n+1) = 1 + 2 cos(alpha)
+        for n in range(k + S, N):  # trace(R_n^T R_n+1) = 1 + 2 cos(alpha)
             a, b = qo(n), qo(n + 1)
             prog.add_constraint(ca.dot(a[3:12], b[3:12]) - (1.0 + 2.0 * np.cos(step)), 0.0, np.inf,
                                 group="object step", label=f"step {n}")
+
+        # and at most max_step_acceleration change of those rotations from one step to the next
+        # (for the object: the rotation between its consecutive body-frame steps,
+        # trace((R_n-1^T R_n)^T R_n^T R_n+1) = 1 + 2 cos(beta))
+        # (the motion starts and ends at rest: the first and the last step count as changes)
+        accel = np.radians(sc.max_step_acceleration)
+        for n in range(N + 1):
+            change = (theta[min(n + 1, N), :] - theta[n, :] - (theta[n, :] - theta[max(n - 1, 0), :])).T
+            prog.add_constraint(change, -accel, accel, group="joint acceleration", label=f"node {n}")
+        # and the joints' acceleration changes by at most max_step_jerk per step (third differences,
+        # the rest before and after counted): a cubic spline through the nodes, which is what the
+        # audit's inverse dynamics reads, follows a motion whose jerk steps; it cannot follow an
+        # acceleration that reverses within one step (the thumb at closure, RNEA 11-13 % off)
+        jerk = np.radians(sc.max_step_jerk)
+
+        def node(n):
+            return theta[min(max(n, 0), N), :]
+
+        for n in range(-1, N + 1):
+            third = (node(n + 2) - 3 * node(n + 1) + 3 * node(n) - node(n - 1)).T
+            prog.add_constraint(third, -jerk, jerk, group="joint jerk", label=f"nodes {n}..{n + 2}")
+        for n in range(k + S, N):
+            prog.add_constraint(_step_change(qo(n - 1), qo(n), qo(n + 1)) - (1.0 + 2.0 * np.cos(accel)), 0.0, np.inf,
+                                group="object acceleration", label=f"node {n}")
+        prog.add_constraint(ca.dot(qo(N - 1)[3:12], qo(N)[3:12]) - (1.0 + 2.0 * np.cos(accel)), 0.0, np.inf,
+                            group="object acceleration", label=f"node {N}")
 
         # --- objectives J1..J4 (eq. 4.47-4.50), weighted by parameters
         j1 = 0.5 * ca.sumsqr(F["centroid"](qs[k], rho) - q_ini[0:3])
@@ -634,18 +843,26 @@ class GraspProblem:
         span = self.upper - self.lower
         j4 = 0.5 * ca.sumsqr((theta[k, fingers].T - mid[fingers]) / span[fingers])
         prog.add_cost(weights[0], "J0")
-        # smoothing: the torque rate of every joint relative to its bound, a small term in
-        # every objective (the thesis' objectives leave the motion between the nodes free)
-        rate = 0
+        # smoothing (a small term in every objective; the thesis' objectives leave the motion
+        # between the nodes free): the torque rate of every joint relative to its torque scale,
+        # and the contact forces' rate relative to the object's weight (spin moments: weight x
+        # torsional friction), so that the forces rise while the support holds the object
+        # instead of at once. Each part is scaled by its value at the start (``solve``).
+        rate_tau = 0
         for n in range(N):
-            rate += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / tmax.reshape(1, -1)) / dt(n)
-        self.smoothing = prog.new_parameters("smoothing", (1,), [0.0])
-        prog.add_cost(self.smoothing * rate, "smoothing")
+            rate_tau += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / self.torque_scale.reshape(1, -1)) / dt(n)
+        weight = self.obj.mass * float(np.linalg.norm(model.gravity))
+        lam_scale = np.tile([weight] * 3 + [weight * sc.torsional_friction] * (self.rows - 3), nc)
+        rate_lam = 0
+        for j in range(nm):
+            rate_lam += 0.5 * ca.sumsqr((lam[j + 1, :] - lam[j, :]) / lam_scale.reshape(1, -1)) / dtm
+        self.smoothing = prog.new_parameters("smoothing", (2,), [0.0, 0.0])
+        prog.add_cost(self.smoothing[0] * rate_tau + self.smoothing[1] * rate_lam, "smoothing")
         for i, (name, expr) in enumerate((("J1", j1), ("J2", j2), ("J3", j3), ("J4", j4))):
             prog.add_cost(weights[i + 1] * expr, name)
         x_all = prog._syms(prog._vars)
         self.objective_function = ca.Function("objectives", [x_all], [ca.vertcat(j1, j2, j3, j4)])
-        self.smoothing_function = ca.Function("smoothing", [x_all], [rate])
+        self.smoothing_function = ca.Function("smoothing", [x_all], [ca.vertcat(rate_tau, rate_lam)])
 
     def _potential_gradient(self) -> np.ndarray:
         """Gradient of the gravity potential in director coordinates (constant)."""
@@ -696,8 +913,9 @@ class GraspProblem:
             s = 0.5 - 0.5 * np.cos(np.pi * n / k)
             theta[n] = self.theta_start + s * (th_g - self.theta_start)
         arm_motion = self._manipulation_arm_motion()
-        for j, n in enumerate(range(k + 1, N + 1)):  # from node k+1, when the object leaves its support
-            s = 0.5 - 0.5 * np.cos(np.pi * j / (nm - 1))
+        S = self.support
+        for j, n in enumerate(range(k + 1, N + 1)):  # from node k+S, when the object leaves its support
+            s = 0.5 - 0.5 * np.cos(np.pi * max(j + 1 - S, 0) / (nm - S))
             theta[n] = th_g + s * arm_motion
         theta = np.clip(theta, self.lower, self.upper)
         data = model.pin_model.createData()
@@ -716,11 +934,11 @@ class GraspProblem:
         lam = np.zeros((nm + 1, self.n_lam))
         weight = -self.obj.mass * model.gravity / self.nc
         squeeze = 2.0 * np.linalg.norm(weight) / max(self.scenario.friction, 0.1)
-        for j in range(1, nm + 1):  # zero at the closure node
+        for j in range(1, nm + 1):  # zero at the closure node, rising while the support holds the object
             qo = q_obj[j - 1]
             for c in range(self.nc):
                 n_obj = self.obj.contact_frame(qo, self.closure["rho_obj"][c], self.faces[c])[:, 0]
-                lam[j, self.rows * c:self.rows * c + 3] = weight - squeeze * n_obj
+                lam[j, self.rows * c:self.rows * c + 3] = min(j / self.support, 1.0) * (weight - squeeze * n_obj)
         guess = {"theta": theta, "tau": tau, "T": np.full(2, self.scenario.duration_initial), "q_obj": q_obj,
                  "lam": lam, "rho": self.closure["rho"], "rho_obj": self.closure["rho_obj"]}
         if self.rows == 4:
@@ -801,8 +1019,9 @@ class GraspProblem:
                 if w[i] != 0:
                     w[i] /= max(at_guess[name], 1e-12)
         self.program.set_parameter(self.weights, w)
-        # the smoothing term is scaled like the objectives (and kept by a restart)
-        smoothing = duals[3] if duals is not None else SMOOTHING / max(float(self.smoothing_function(x0)), 1e-12)
+        # the smoothing terms are scaled like the objectives (and kept by a restart)
+        at_start = np.maximum(np.ravel(np.asarray(self.smoothing_function(x0), float)), 1e-12)
+        smoothing = duals[3] if duals is not None else SMOOTHING / at_start
         self.program.set_parameter(self.smoothing, smoothing)
         user = dict(options or {})
         attempts = [(user, None)]  # (options, initial multipliers)
@@ -833,10 +1052,10 @@ class GraspProblem:
         result.status = "; retried: ".join(statuses)
         return GraspSolution.from_result(self, objective, result, multipliers={
             "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w,
-            "smoothing": np.array([smoothing])})
+            "smoothing": np.asarray(smoothing, float)})
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
-        """``(lam_x, lam_g, scaled weights, smoothing weight)`` of ``start`` when it is a successful solution of
+        """``(lam_x, lam_g, scaled weights, smoothing weights)`` of ``start`` when it is a successful solution of
         the objective ``given`` for this scenario (same digest and program size), else None."""
         mult = getattr(start, "multipliers", None) or {}
         if not (getattr(start, "success", False) and {"lam_x", "lam_g", "weights", "scaled_weights", "smoothing"} <= set(mult)):
@@ -845,10 +1064,10 @@ class GraspProblem:
             return None
         if mult["lam_x"].size != self.program.num_vars or mult["lam_g"].size != self.program.num_constraints:
             return None
-        if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
+        if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0) or np.size(mult["smoothing"]) != 2:
             return None
         return (mult["lam_x"], mult["lam_g"], np.asarray(mult["scaled_weights"], float),
-                float(np.ravel(mult["smoothing"])[0]))
+                np.ravel(np.asarray(mult["smoothing"], float)))
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
         """J1..J4 (unweighted) at a flat variable vector."""
@@ -858,7 +1077,8 @@ class GraspProblem:
     def quality_at_closure(self, solution) -> dict[str, float]:
         """Grasp quality of a solution at the closure node: the thesis' isotropy Q1 and
         uniformity Q2 (eq. 3.29-3.30, from the grasp matrix and hand Jacobian of its contact
-        constraints, eq. 3.27-3.28), sigma_min(G), and from the contact points and normals
+        constraints, eq. 3.27-3.28; a soft contact's spin taken about its normal), sigma_min(G),
+        and from the contact points and normals
         on the object the Ferrari-Canny epsilon (L1, 8-edge cones, the scenario's mu and
         torsional friction, moments over the largest contact distance) and force closure."""
         from quality import (ferrari_canny, force_closure, grasp_matrix, hand_jacobian, isotropy_index,
@@ -877,40 +1097,43 @@ class GraspProblem:
         points = np.array([self.obj.point(qo, rho_o[c]) for c in range(self.nc)])
         normals = -np.array([np.asarray(self.obj.contact_frame(qo, rho_o[c], self.faces[c]), float)[:, 0]
                              for c in range(self.nc)])  # inward: the direction the digits push
+        if self.rows == 4:
+            # the soft finger's spin about the contact normal (SynGrasp's soft finger), not about
+            # the spin row's axis d3 x o: G's column (0, n), H's row n . omega of the digit, with
+            # omega = 1/2 sum_I d_I x d_I' (from d_I' = omega x d_I, orthonormal directors) in the joint rates
+            for c in range(self.nc):
+                n = normals[c]
+                G[:, 4 * c + 3] = np.concatenate([np.zeros(3), n])
+                body = self.model.body(self.scenario.contacts[c].body)
+                rows = slice(12 * body.index, 12 * body.index + 12)
+                d = np.asarray(q_k, float).ravel()[rows][3:12].reshape(3, 3)  # d1, d2, d3 as rows
+                pb = np.asarray(p_k, float)[rows][3:12]  # d(director velocities) / d(joint rates)
+                H[4 * c + 3] = 0.5 * sum(np.cross(n, d[i]) @ pb[3 * i:3 * i + 3] for i in range(3))
         wrench = dict(points=points, normals=normals, centre=qo[0:3],
                       model="hard" if self.rows == 3 else "soft", mu=self.scenario.friction,
                       torsional_friction=self.scenario.torsional_friction)
         return {"Q1": isotropy_index(G), "Q2": uniformity_index(H), "sigma_min_G": min_singular_value(G),
                 "epsilon_L1": ferrari_canny(**wrench), "force_closure": float(force_closure(**wrench))}
 
-    def reaching_penetration(self, solution) -> float:
-        """Deepest entry (m) of any collision geometry of the hand into the object at the
-        reaching nodes ``0 .. N_k - 1``, by coal's signed distance on the URDF geometry
-        (independent of the clearance rows the program uses); 0 when nothing enters."""
-        q_obj, shape = self.q_obj_start, self.obj.coal_geometry()
-        rotation = q_obj[3:].reshape(3, 3).T
-        deepest = [min(self.model.signed_distances(theta, shape, rotation, q_obj[:3]).values())
-                   for theta in solution.variables["theta"][:self.nk]]
-        return max(0.0, -min(deepest))
-
     def normal_force_bound(self) -> float:
         """The least J3 (eq. 4.49) that any solution can have: a lower bound from the object's
         discrete momentum balance and the friction cones, whatever the trajectory and the
         phase durations.
 
-        Summed over the nodes ``k+1..N`` where the object is free, its DEL equations telescope
-        (it is at rest between ``k`` and ``k+1`` and at ``N``) to ``sum_n c_n F_n = -m g
-        (N_m - 1/2)``, where ``F_n`` is the total contact force on the object at node ``n`` and
-        ``c_n`` the impulse weights (1 up to ``N - 1``, 1/2 at ``N``; the forces are zero at
-        ``k``). Each contact force in its cone is at most ``sqrt(1 + mu^2) |f_n|`` long, so
-        ``sum_c f_nc^2 >= |F_n|^2 / (n_c (1 + mu^2))``, and by Cauchy-Schwarz ``sum_n |F_n|^2 >=
-        (m g (N_m - 1/2))^2 / sum_n c_n^2`` with ``sum_n c_n^2 = N_m - 3/4``. Hence ``J3 >=
-        (m g (N_m - 1/2))^2 / (2 n_c (1 + mu^2) (N_m - 3/4))``: the normal forces of the lightest
-        possible lift, all contacts on their cones and the weight shared evenly over contacts
-        and nodes."""
+        Summed over the nodes ``k+S..N`` where the object is free (``S`` support steps), its DEL
+        equations telescope (it is at rest between ``k+S-1`` and ``k+S`` and at ``N``) to
+        ``sum_n c_n F_n = -m g (N_m - S + 1/2)``, where ``F_n`` is the total contact force on the
+        object at node ``n`` and ``c_n`` the impulse weights (1 up to ``N - 1``, 1/2 at ``N``).
+        Each contact force in its cone is at most ``sqrt(1 + mu^2) |f_n|`` long, so ``sum_c
+        f_nc^2 >= |F_n|^2 / (n_c (1 + mu^2))``, and by Cauchy-Schwarz ``sum_n |F_n|^2 >= (m g
+        (N_m - S + 1/2))^2 / sum_n c_n^2`` with ``sum_n c_n^2 = N_m - S + 1/4``. Hence ``J3 >=
+        (m g (N_m - S + 1/2))^2 / (2 n_c (1 + mu^2) (N_m - S + 1/4))``: the normal forces of the
+        lightest possible lift, all contacts on their cones and the weight shared evenly over
+        contacts and nodes (the forces while the support holds the object only add to J3)."""
         weight = self.obj.mass * float(np.linalg.norm(self.model.gravity))
         mu = self.scenario.friction
-        return (weight * (self.nm - 0.5)) ** 2 / (2.0 * self.nc * (1.0 + mu**2) * (self.nm - 0.75))
+        free = self.nm - self.support  # N_m - 1 in the derivation above with one support step
+        return (weight * (free + 0.5)) ** 2 / (2.0 * self.nc * (1.0 + mu**2) * (free + 0.25))
 
     def problem_size(self) -> dict:
         """Variables, equality and inequality constraints (as in thesis table 5.1)."""
@@ -920,6 +1143,28 @@ class GraspProblem:
         return {"variables": self.program.num_vars, "equalities": eq,
                 "inequalities": int(self.program.num_constraints - eq), "N_k": self.nk, "N_m": self.nm,
                 "n_c": self.nc}
+
+
+def _elastic_slack(prog, n: int, label: str):
+    """``n`` slacks >= 0 added to a program's rows with an exact l1 penalty (1e5 per metre,
+    far above the closure posture's comfort cost of order 0.1)."""
+    slack = prog.new_variables(f"slack {label}", (n,), 0.0, np.inf, 1e-3)
+    prog.add_cost(1e5 * ca.sum1(slack), f"slack {label}")
+    return slack
+
+
+def _per_contact_sumsqr(v, nc: int):
+    """``|v_c|^2`` of each contact's 3-vector in ``v`` (3 nc rows)."""
+    return ca.vertcat(*[ca.sumsqr(v[3 * c:3 * c + 3]) for c in range(nc)])
+
+
+def _step_change(a, b, c):
+    """``trace((R_a^T R_b)^T (R_b^T R_c))`` of three object configurations (directors as the
+    rotations' columns): ``1 + 2 cos`` of the angle between the two body-frame steps."""
+    da = [a[3 + 3 * i:6 + 3 * i] for i in range(3)]
+    db = [b[3 + 3 * i:6 + 3 * i] for i in range(3)]
+    dc = [c[3 + 3 * i:6 + 3 * i] for i in range(3)]
+    return sum(ca.dot(da[i], db[j]) * ca.dot(db[i], dc[j]) for i in range(3) for j in range(3))
 
 
 def _skew(v):

@@ -23,6 +23,31 @@ SCENARIO_DIR = Path(__file__).parent / "scenarios"
 # otherwise (``max_step_rotation``); dmocc.audit's limit is 10 deg, and IPOPT meets a bound to
 # its tolerance only, so the bound sits below it
 MAX_STEP_ROTATION = 9.0
+# deg per step: the largest change of a joint's (or the object's) rotation per step from one
+# step to the next (``max_step_acceleration``), a third of the step bound: a velocity change is
+# spread over at least three steps, so the grid resolves the accelerations too (at the closure
+# node without it, the digits' joints went from -1 to +9 deg per step in one step)
+MAX_STEP_ACCELERATION = 3.0
+# deg per step: the largest change of a joint's acceleration per step (``max_step_jerk``,
+# third differences), a third of the acceleration bound
+MAX_STEP_JERK = 1.0
+# manipulation steps the object stays on its support while the contact forces build up
+# (``support_steps``): 4 steps, 0.1 s at the default grid's longest steps. Grip and load forces
+# rise before the object lifts off (the loading phase of a precision grip, Johansson & Westling,
+# Exp Brain Res 56, 1984); with one step the forces jumped from zero to the lift in two steps,
+# and the thumb's acceleration with them (RNEA 30 % off at the closure node)
+SUPPORT_STEPS = 4
+# m per step: how far a contact point may move in the last reaching step (twice that in the
+# one before, three times before that: ``landing_step``). The contacts close at zero force and
+# the support holds the object still, so a contact point that arrived at speed stopped within
+# one step: the thumb's joints then decelerated in one step (RNEA 12 % off at the closure node).
+# 0.5 mm at the default 25 ms steps: 2 cm/s onto the object (assumed)
+LANDING_STEP = 0.5e-3
+# m: contact points on a box face or a cylinder's side keep this far from its edges
+# (``edge_margin``), so that the face's normal is the contact's and a digit's pad does not hang
+# over an edge (assumed). 3 mm left no posture of the palmar pinch whose middle phalanx (1 mm
+# thicker than the distal one) clears the 24 mm cube
+EDGE_MARGIN = 0.002
 
 
 @dataclass(frozen=True)
@@ -57,6 +82,12 @@ class Scenario:
     task: dict
     torque_bounds: dict
     max_step_rotation: float = MAX_STEP_ROTATION
+    max_step_acceleration: float = MAX_STEP_ACCELERATION
+    max_step_jerk: float = MAX_STEP_JERK
+    support_steps: int = SUPPORT_STEPS
+    landing_step: float = LANDING_STEP
+    landing_steps: int = 3  # reaching steps before closure over which the contact points decelerate
+    edge_margin: float = EDGE_MARGIN
     thesis_nodes: tuple[int, int] | None = None
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False)
@@ -172,6 +203,12 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         task=dict(raw.get("task", {})),
         torque_bounds=dict(_require(raw, "torque_bounds", source)),
         max_step_rotation=float(raw.get("max_step_rotation", MAX_STEP_ROTATION)),
+        max_step_acceleration=float(raw.get("max_step_acceleration", MAX_STEP_ACCELERATION)),
+        max_step_jerk=float(raw.get("max_step_jerk", MAX_STEP_JERK)),
+        support_steps=int(raw.get("support_steps", SUPPORT_STEPS)),
+        landing_step=float(raw.get("landing_step", LANDING_STEP)),
+        landing_steps=int(raw.get("landing_steps", 3)),
+        edge_margin=float(raw.get("edge_margin", EDGE_MARGIN)),
         thesis_nodes=tuple(int(n) for n in raw["thesis_nodes"]) if "thesis_nodes" in raw else None,
         source=source,
         raw=raw,

@@ -76,11 +76,14 @@ class GraspSolution:
             sol.multipliers = {k: np.asarray(v, float) for k, v in multipliers.items()}
         sol.info = {"hand": problem.scenario.hand, "hand_source": problem.hand_source,
                     "torque_bounds": problem.torque_bounds, "torques": problem.torques,
+                    "support_steps": problem.support,
                     "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
                     "contacts": [c.body for c in problem.scenario.contacts],
                     "object": dict(problem.scenario.object), "faces": list(problem.faces),
                     "friction": problem.scenario.friction,
+                    "torsional_friction": problem.scenario.torsional_friction,
+                    "edge_margins": list(problem.edge_margins),
                     "joint_names": problem.joint_names, "problem_size": problem.problem_size(),
                     "build_time": problem.build_time, "versions": _versions()}
         return sol

@@ -42,7 +42,6 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
         _log(f"[{sc.name}] solving {objective} ({OBJECTIVE_NAMES[objective]}) ...")
         sol = problem.solve(objective, initial_guess=guess, solver=solver, verbose=verbose)
         sol.info["quality"] = problem.quality_at_closure(sol)
-        sol.info["reaching_penetration"] = problem.reaching_penetration(sol)
         sol.audit = audit(sol, problem.model)
         sol.info["audit"] = sol.audit.to_dict()
         sol.save(out / objective)
@@ -150,12 +149,6 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
            "epsilon_L1: Ferrari-Canny epsilon of the L1 grasp wrench space (8-edge cones, moments over the "
            "largest contact distance); force_closure: 1 if the contacts resist every wrench (LP). "
            "Two hard contacts leave the spin about their line free: sigma_min_G = epsilon_L1 = 0 there."]
-    md += ["", "## Digits during reaching", "",
-           "| solution | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols),
-           "| deepest entry into the object (mm) | "
-           + " | ".join(f"{1e3 * solutions[j].info.get('reaching_penetration', float('nan')):.2f}" for j in objs) + " |",
-           "", "Coal's signed distance between every collision geometry of the hand and the object at the "
-           "reaching nodes 0 ... N_k - 1 (acceptance: at most 1 mm)."]
     audited = [(f"X{j[1]}", solutions[j].audit) for j in objs if solutions[j].audit is not None]
     if audited:
         failing = [label for label, r in audited if not r.passed]
@@ -167,7 +160,13 @@ def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
                "reaching and manipulation; the reaching phase replayed open loop (Pinocchio's ABA, scipy's "
                "DOP853), largest joint error at the closure node (deg); the grid-scale oscillation of the "
                "torques; the object's Newton and Euler residuals by finite differences while it is free, "
-               "over its weight and weight x smallest half-extent. Bold: beyond the limit. "
+               "over its weight and weight x smallest half-extent; and the contacts (dmocc.contact_audit): "
+               "the deepest entry of any collision geometry of the hand into the object (coal) at every node "
+               "of both phases and three instants between consecutive nodes, away from the contact patches "
+               "(5 mm around a contact point) and within them; the contact forces' friction cones about the "
+               "object's and the digit's own normals; the contact points' distance from their face's edges "
+               "beyond the edge margin; a soft contact's spin axis against the normal and its torsional "
+               "friction. Bold: beyond the limit. "
                + (f"Failing: {', '.join(failing)}." if failing else "Every solution passes.")]
     md += ["", "## Solver", "", "| solution | success | status | iterations | solve time (s) | max violation |",
            "|---|---|---|---|---|---|"]

@@ -31,24 +31,33 @@ the reasons they differ.
 """
 
 
-def _penetration_row(study_md: str) -> list[str]:
-    for line in study_md.splitlines():
-        if line.startswith("| deepest entry into the object (mm) |"):
-            return [cell.strip() + " mm" for cell in line.strip("|").split("|")[1:]]
-    raise ValueError("study.md has no 'deepest entry' row")
+def _audit_rows(results: Path, name: str) -> list[str]:
+    """One Markdown row per solution of a study: the audit's verdict and its failed checks."""
+    rows = []
+    for objective in OBJECTIVES:
+        meta = json.loads((results / name / objective / "metadata.json").read_text())
+        report = meta["info"].get("audit")
+        if report is None:
+            rows.append(f"| {name} | X{objective[1]} | not audited | |")
+            continue
+        verdict = "passes" if report["passed"] else "fails"
+        rows.append(f"| {name} | X{objective[1]} | {verdict} | {', '.join(report['failed'])} |")
+    return rows
 
 
 def main(results: Path) -> str:
     studies = {name: (json.loads((results / name / "study.json").read_text()),
                       (results / name / "study.md").read_text()) for name in SCENARIOS}
-    md = [HEADER, "## Digits and object during reaching (coal)", "",
-          "Deepest entry of any collision geometry of the hand into the object at the reaching nodes",
-          "0 ... N_k - 1 (coal signed distance, `GraspProblem.reaching_penetration`; acceptance: at most",
-          "1 mm). During reaching the contact points and points along every phalanx axis keep out of",
-          "the object (`digit clearance`). Each study writes this as its \"Digits during reaching\" row.", "",
-          "| scenario | " + " | ".join(f"X{o[1]}" for o in OBJECTIVES) + " |", "|---|" + "---|" * len(OBJECTIVES)]
-    for name, (_, text) in studies.items():
-        md.append(f"| {name} | " + " | ".join(_penetration_row(text)) + " |")
+    md = [HEADER, "## Physical audit of the 20 solutions (`dmocc audit`)", "",
+          "Each study audits its solutions with references the OCP does not use (`dmocc.audit`,",
+          "`dmocc.contact_audit`): the motion (steps, Pinocchio's RNEA, an open-loop replay of the",
+          "reach, torque oscillation, the object's Newton-Euler balance) and the contacts (coal's",
+          "penetration at every node of both phases and between nodes, friction cones about both",
+          "surfaces' normals, edge margins, soft contacts' spin axis). The figures are in each",
+          "study's \"Physical audit\" table below.", "",
+          "| scenario | solution | audit | failed checks |", "|---|---|---|---|"]
+    for name in studies:
+        md += _audit_rows(results, name)
     md += ["", "## J3 against the least normal forces of any lift", "",
            "`GraspProblem.normal_force_bound`: the object's momentum balance over the manipulation phase and",
            "the friction cones give a lower bound on J3 (eq. 4.49) that no trajectory can beat (its weight",

@@ -25,6 +25,17 @@ JOINT_KINDS = ("fixed", "revolute", "prismatic", "cardan", "oblique_cardan", "ni
 
 
 @dataclass(frozen=True)
+class CollisionDistance:
+    """One collision geometry's signed distance to a shape (m, negative inside), its link,
+    and the witness point on the geometry (world frame)."""
+
+    name: str
+    link: str
+    distance: float
+    point: np.ndarray
+
+
+@dataclass(frozen=True)
 class Body:
     """A rigid body of the director model.
 
@@ -254,20 +265,27 @@ class HandModel:
         """Signed distance (m, negative inside) from each collision geometry of the hand at
         Pinocchio configuration ``theta`` to the coal ``shape`` placed at ``rotation``,
         ``translation``, by coal; ``kind`` (a coal class) keeps only geometries of that type."""
+        return {c.name: c.distance for c in self.collision_distances(theta, shape, rotation, translation, kind)}
+
+    def collision_distances(self, theta: np.ndarray, shape, rotation: np.ndarray, translation: np.ndarray,
+                            kind=None) -> list["CollisionDistance"]:
+        """Like :meth:`signed_distances`, with each geometry's link and coal's witness point
+        on the hand geometry (the deepest point when it is inside the shape)."""
         import coal
 
         data, gdata = self.pin_model.createData(), self.pin_geometry.createData()
         pin.updateGeometryPlacements(self.pin_model, data, self.pin_geometry, gdata, np.asarray(theta, float))
         shape_tf = coal.Transform3s(np.asarray(rotation, float), np.asarray(translation, float))
-        out = {}
+        out = []
         for go, m in zip(self.pin_geometry.geometryObjects, gdata.oMg):
             if kind is not None and not isinstance(go.geometry, kind):
                 continue
             req, res = coal.DistanceRequest(), coal.DistanceResult()
             req.enable_signed_distance = True
             req.gjk_tolerance = 1e-9
-            out[go.name] = float(coal.distance(go.geometry, coal.Transform3s(m.rotation, m.translation), shape,
-                                               shape_tf, req, res))
+            d = float(coal.distance(go.geometry, coal.Transform3s(m.rotation, m.translation), shape, shape_tf, req, res))
+            out.append(CollisionDistance(go.name, self.pin_model.frames[go.parentFrame].name, d,
+                                         np.array(res.getNearestPoint1(), float)))
         return out
 
     def theta_from_director_q(self, q: np.ndarray) -> np.ndarray:

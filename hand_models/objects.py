@@ -147,13 +147,15 @@ class Box(RigidObject):
         k, s = self._face(face)
         return s * rho[k] - self.half_extents[k]
 
-    def surface_limits(self, rho, face: str):
-        """Eq. 3.34: the point lies within ``face`` (``h <= 0``)."""
+    def surface_limits(self, rho, face: str, margin: float = 0.0):
+        """Eq. 3.34: the point lies within ``face`` (``h <= 0``), at least ``margin`` (m)
+        from its edges."""
         k, _ = self._face(face)
         rows = []
         for j in range(3):
             if j != k:
-                rows += [rho[j] - self.half_extents[j], -self.half_extents[j] - rho[j]]
+                inner = self.half_extents[j] - margin
+                rows += [rho[j] - inner, -inner - rho[j]]
         return ca.vertcat(*rows) if _lib(rho) is ca else np.array(rows)
 
     def contact_frame(self, q_obj, rho, face: str):
@@ -203,9 +205,11 @@ class Cylinder(RigidObject):
         """Eq. 3.35: the point lies on the curved surface."""
         return rho[0] ** 2 + rho[1] ** 2 - self.radius**2
 
-    def surface_limits(self, rho, face: str = "side"):
-        """Eq. 3.36: the point lies within the length (``h <= 0``)."""
-        rows = [rho[2] - self.half_length, -self.half_length - rho[2]]
+    def surface_limits(self, rho, face: str = "side", margin: float = 0.0):
+        """Eq. 3.36: the point lies within the length (``h <= 0``), at least ``margin`` (m)
+        from the rims of the end faces."""
+        inner = self.half_length - margin
+        rows = [rho[2] - inner, -inner - rho[2]]
         return ca.vertcat(*rows) if _lib(rho) is ca else np.array(rows)
 
     def contact_frame(self, q_obj, rho, face: str = "side"):
@@ -253,8 +257,8 @@ class Sphere(RigidObject):
         """The point lies on the sphere: ``|rho|^2 - r^2 = 0``."""
         return rho[0] ** 2 + rho[1] ** 2 + rho[2] ** 2 - self.radius**2
 
-    def surface_limits(self, rho, face: str = "surface"):
-        """No limits on a sphere (an empty vector)."""
+    def surface_limits(self, rho, face: str = "surface", margin: float = 0.0):
+        """No limits on a sphere (an empty vector): it has no edges."""
         return ca.SX(0, 1) if _lib(rho) is ca else np.zeros(0)
 
     def contact_frame(self, q_obj, rho, face: str = "surface"):

@@ -30,10 +30,24 @@ def rng():
 
 
 @pytest.fixture(scope="session")
-def tip_pinch_j0():
+def tip_pinch_j0(solved_j0):
     """The hard tip pinch's problem and its J0 (feasibility) solution from the default guess,
     shared by the OCP, scenario and viewer tests (tests must not modify them)."""
+    return solved_j0("tip_pinch_hard")
+
+
+@pytest.fixture(scope="session")
+def solved_j0():
+    """J0 (feasibility) of a bundled scenario from its default guess, solved once per session
+    (tests must not modify it): ``solved_j0("tip_pinch_soft")``."""
     from dmocc.scenario import load
 
-    problem = load("tip_pinch_hard").problem()
-    return problem, problem.solve("J0")
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            problem = load(name).problem()
+            cache[name] = (problem, problem.solve("J0"))
+        return cache[name]
+
+    return get

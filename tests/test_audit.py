@@ -3,14 +3,16 @@
 The resolved motion is built from Pinocchio alone: a rest-to-rest quintic reach of the
 two-finger hand whose node torques are RNEA's, then a hold in which two digit bodies carry a cylinder at
 rest (contact forces sharing its weight from the node after closure on, zero at closure as in
-the OCP; the hand's torques RNEA's plus the contacts' Jacobian-transpose terms). The audit
-must pass it and fail the same motion with a checkerboard added to its torques, sampled too
-coarsely, or with contact forces that nothing balances, naming the check each time.
+the OCP; the hand's torques RNEA's plus the contacts' Jacobian-transpose terms). The motion's
+checks (issue 22's) must pass it and fail the same motion with a checkerboard added to its
+torques, sampled too coarsely, or with contact forces that nothing balances, naming the check
+each time. (The synthetic object is not where the digits touch it, so its contact checks
+fail; those are tested on the OCP's solutions in test_contact_audit.py.)
 """
 
 import numpy as np
 import pinocchio as pin
-from dmocc.audit import LIMITS, audit, solution_directories
+from dmocc.audit import DYNAMICS_CHECKS, LIMITS, audit, solution_directories
 from dmocc.cli import main
 from dmocc.solution import GraspSolution
 from hand_models import load_hand
@@ -39,9 +41,15 @@ def _resolved_motion(nk: int = 40, nm: int = 10) -> GraspSolution:
         theta.append(th)
         tau.append(pin.rnea(pm, data, th, v, a))
     theta, tau = np.array(theta), np.array(tau)
-    # the object: a cylinder whose centre is midway between the two digit bodies' centres
-    q_end = model.director_q(end)
-    points = [q_end[12 * model.body(b).index:12 * model.body(b).index + 3] for b in BODIES]
+    # the object: a cylinder whose centre is midway between the two contact points, on the digit
+    # surfaces along each body's d1
+    rho = np.array([[model.body(b).cylinder[0], 0.0, 0.0] for b in BODIES])
+    pin.forwardKinematics(pm, data, end)
+    points = []
+    for b, r in zip(BODIES, rho):
+        body = model.body(b)
+        oMi = data.oMi[body.pin_joint]
+        points.append(oMi.rotation @ (body.com + body.principal_axes @ r) + oMi.translation)
     mass = 0.01
     centre = 0.5 * (points[0] + points[1])
     q_obj = np.tile(np.concatenate([centre, np.eye(3).ravel()]), (nk + nm + 1, 1))
@@ -53,21 +61,26 @@ def _resolved_motion(nk: int = 40, nm: int = 10) -> GraspSolution:
             body = model.body(b)
             oMi = data.oMi[body.pin_joint]
             jac = pin.getJointJacobian(pm, data, body.pin_joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            r = oMi.rotation @ body.com
+            r = oMi.rotation @ (body.com + body.principal_axes @ rho[c])
             j_point = jac[:3] - np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]]) @ jac[3:]
             tau[n] += j_point.T @ forces[j, c]
     info = {"hand_source": "two_finger", "N_k": nk, "N_m": nm, "n_c": 2, "contact_model": "hard",
             "contacts": list(BODIES), "torques": "nodal", "torque_bounds": np.ones(pm.nv).tolist(),
-            "object": {"shape": "cylinder", "radius": 0.004, "half_length": 0.06, "mass": mass}}
+            "object": {"shape": "cylinder", "radius": 0.004, "half_length": 0.06, "mass": mass},
+            "friction": 0.7, "edge_margins": [0.002, 0.002]}
     variables = {"theta": theta, "tau": tau, "T": np.array([T_REACH, T_HOLD]),
-                 "lam": forces.reshape(nm + 1, 6), "rho": np.zeros((2, 3))}
+                 "lam": forces.reshape(nm + 1, 6), "rho": rho}
     derived = {"t": t, "q_obj": q_obj, "contact_force": forces}
     return GraspSolution("synthetic", "", "J0", True, "", "", 0, 0.0, {}, [], variables, derived, info)
 
 
+def _motion_failures(report) -> list[str]:
+    return [name for name in report.failed if name in DYNAMICS_CHECKS]
+
+
 def test_a_resolved_motion_passes():
     report = audit(_resolved_motion())
-    assert report.passed, report.summary()
+    assert not _motion_failures(report), report.summary()
     # and with margin on the checks that the discretisation, not the construction, sets
     assert report.check("inverse dynamics max").value < 0.3 * LIMITS["inverse dynamics max"]
     assert report.check("replay").value < 0.5 * LIMITS["replay"]
@@ -103,10 +116,11 @@ def test_forces_that_nothing_balances_fail_the_object_balance():
 def test_audit_command_reads_a_directory_and_names_the_failures(tmp_path, capsys):
     _resolved_motion().save(tmp_path / "good")
     _resolved_motion(nk=5).save(tmp_path / "coarse")
-    assert main(["audit", str(tmp_path / "good")]) == 0
     assert main(["audit", str(tmp_path)]) == 1
     out, err = capsys.readouterr()
-    assert "coarse" in err and "joint step" in out
+    assert "coarse" in err and "FAIL joint step" in out
+    good = out.split("synthetic / J0")[2]  # the summaries in directory order: coarse, good
+    assert "ok   joint step" in good and "FAIL joint step" not in good
     assert (tmp_path / "audit.json").is_file()
     assert [d.name for d in solution_directories(tmp_path)] == ["coarse", "good"]
 

@@ -58,17 +58,22 @@ def test_solution_is_physical(tip_pinch):
 
 def test_contact_impulse_carries_the_object_and_j3_respects_its_bound(tip_pinch):
     """Rest to rest, the contact impulse on the object equals the gravity impulse it must
-    balance while it is free (from the node after closure, when its support lets go, to the
-    end): m g (T_m - h/2) upwards (trapezoidal weights, half at the end, zero force at
-    closure); the normal forces then cannot be lighter than ``normal_force_bound`` allows."""
+    balance while it is free (from node k + S, when its support lets go after S steps, to the
+    end): m g (T_m - S h + h/2) upwards (trapezoidal weights, half at the end); the normal
+    forces then cannot be lighter than ``normal_force_bound`` allows. While the support holds
+    the object, its reaction moves to the digits gradually (the load transfer rows)."""
     problem, sol = tip_pinch
-    d, nm = sol.derived, problem.nm
+    d, nm, S = sol.derived, problem.nm, problem.support
     h = sol.durations[1] / nm
     c = np.ones(nm + 1)
-    c[0], c[-1] = 0.0, 0.5
+    c[:S], c[-1] = 0.0, 0.5
     impulse = np.einsum("n,nci->i", c, d["contact_force"]) * h
     weight = problem.obj.mass * problem.model.gravity
-    np.testing.assert_allclose(impulse, -weight * (sol.durations[1] - h / 2), atol=1e-9)
+    np.testing.assert_allclose(impulse, -weight * (sol.durations[1] - (S - 0.5) * h), atol=1e-9)
+    # the support's reaction, nodes k-1..k+S+1: the weight before closure, zero from lift-off
+    support = np.vstack([-weight, -d["contact_force"][:S].sum(axis=1) - weight, np.zeros((2, 3))])
+    second = np.abs(np.diff(support, 2, axis=0))
+    assert np.all(second <= 6 * np.linalg.norm(weight) / S**2 + 1e-9), second
     bound = problem.normal_force_bound()
     # J3 normalises the object normal, which is a unit vector to the solver's 1e-9 only
     assert 0.5 * np.sum(d["normal_force"] ** 2) == pytest.approx(sol.objectives["J3"], rel=1e-7)
@@ -102,9 +107,9 @@ def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
 
 
 def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
-    """From the node after closure, simulating the optimal torques with the object held by the
-    optimal contacts reproduces the optimal hand and object trajectories over the next three
-    steps. (Over the whole phase it does not: the optimum meets its DEL residuals to 1e-9 only, and
+    """From the node where the object leaves its support, simulating the optimal torques with
+    the object held by the optimal contacts reproduces the optimal hand and object trajectories
+    over the next three steps. (Over the whole phase it does not: the optimum meets its DEL residuals to 1e-9 only, and
     the open-loop motion of the light phalanges amplifies that until Newton's method at one
     step lands elsewhere; the optimal trajectory itself satisfies every step equation of
     `simulate`, which the residual check below shows.)"""
@@ -118,11 +123,13 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
     q_obj = sol.derived["q_obj"]
     # Newton starts at each step from the optimal unknowns perturbed by 1 %: long steps (~20 ms)
     # admit several DEL solutions, and the test is that the optimal one is a solution
-    guess = np.hstack([np.diff(v["theta"][k + 1:], axis=0), np.diff(q_obj[k + 1:], axis=0), v["lam"][2:]])
+    free = k + problem.support  # the object's own equation holds from here
+    guess = np.hstack([np.diff(v["theta"][free:], axis=0), np.diff(q_obj[free:], axis=0),
+                       v["lam"][free - k + 1:]])
     guess *= 1 + 0.01 * np.random.default_rng(1).standard_normal(guess.shape)
     steps = 3  # one step at a time from the optimal nodes (node torques: tau_n on both half steps)
     for j in range(steps):
-        n = k + 1 + j
+        n = free + j
         traj = simulate(problem.model, v["theta"][n], None, dt, 1, v["tau"][n:n + 1],
                         obj=problem.obj, q_obj0=q_obj[n], contacts=contacts, theta_prev=v["theta"][n - 1],
                         q_obj_prev=q_obj[n - 1], tau_prev=v["tau"][n], u_guess=guess[j:j + 1])
@@ -133,7 +140,7 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
 
     stepper = _Stepper(problem.model, dt, problem.obj, contacts, "symmetric", None)
     q = sol.derived["q"]
-    for n in range(k + 1, N):
+    for n in range(free, N):
         x = np.concatenate([v["theta"][n + 1] - v["theta"][n], q_obj[n + 1] - q_obj[n], v["lam"][n - k]])
         r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n], v["tau"][n])
         assert np.max(np.abs(np.asarray(r))) < 1e-9

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from dmocc.audit import audit
 from dmocc.grasp import OBJECTIVES
 from dmocc.scenario import available, load
 
@@ -25,7 +26,8 @@ def test_scenario_is_feasible_from_its_default_guess(name, request):
     assert sol.success, sol.summary()
     assert sol.max_violation <= 1e-8, sol.worst_violation()
     assert np.all(sol.derived["normal_force"][1:] < 0)  # zero at closure, then pushing
-    assert problem.reaching_penetration(sol) < 1e-3  # no digit enters the object by more than 1 mm
+    report = audit(sol, problem.model)  # no geometry of the hand in the object, at any node or between
+    assert report.check("penetration").passed and report.check("contact patch penetration").passed, report.summary()
 
 
 def test_a_larger_hand_solves_the_same_task():
@@ -72,6 +74,7 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0
     from dmocc.solution import GraspSolution
 
-    problem = load(name).problem()
     for objective in OBJECTIVES:
-        assert problem.reaching_penetration(GraspSolution.load(tmp_path / objective)) < 1e-3, objective
+        report = audit(GraspSolution.load(tmp_path / objective))
+        assert report.check("penetration").passed and report.check("contact patch penetration").passed, \
+            (objective, report.summary())

@@ -1,0 +1,163 @@
+"""The contact checks of the physical audit (:mod:`dmocc.audit`), from the geometry alone.
+
+Each check recomputes what it needs from Pinocchio's link placements, coal and the
+object's shape, not from the OCP's contact rows:
+
+=========================  ================================================================
+check                      what it measures (limit in ``dmocc.audit.LIMITS``)
+=========================  ================================================================
+penetration                the deepest entry of any collision geometry of the hand into the
+                           object (coal's signed distance, m), at every node and three
+                           instants between consecutive nodes (joint angles on the audit's
+                           spline, the object's pose interpolated: centre linearly, rotation
+                           by scipy's Slerp); a contact digit's geometry is excepted where
+                           coal's deepest point lies within ``PATCH_RADIUS`` of its contact
+                           point (that is the next check)
+contact patch penetration  the same for the contact digits near their contact points
+friction cone              the largest ``|f_t| / (mu f_n)`` of the contact forces about the
+(object normal)            object's own outward normal at the digit's contact point (from
+                           the shape: the nearest face of a box, the radial direction of a
+                           cylinder or sphere); infinite where a force pulls
+friction cone              the same about the digit surface's normal at the contact point
+(digit normal)             (Pinocchio's placement of the phalanx cylinder)
+edge distance              the contact points' distance from the edges of their face (box)
+                           or from the rims of a cylinder's side, less the scenario's edge
+                           margin (m; negative: inside the margin)
+soft contact axis          soft contacts: the angle between the axis the spin row (eq. 3.19)
+                           constrains, ``d3 x o``, and the object normal (rad)
+torsional friction         soft contacts: ``|m_n| / (gamma f_n)`` of the spin moment about
+                           the object normal
+=========================  ================================================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation, Slerp
+
+PATCH_RADIUS = 5e-3  # m: around a contact point, a contact digit may enter by the patch limit
+INSTANTS_BETWEEN = 3  # interpolated instants between consecutive nodes for the penetration checks
+
+
+def _rotation(q12: np.ndarray) -> np.ndarray:
+    return q12[3:12].reshape(3, 3).T  # directors as columns
+
+
+def _contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per contact: its world point on the digit, the digit surface's outward normal there,
+    and the digit's axis d3 (Pinocchio's placement of the contact body)."""
+    pin.forwardKinematics(m.model.pin_model, data, theta)
+    out = []
+    for c, body in enumerate(m.bodies):
+        oMi = data.oMi[body.pin_joint]
+        axes = oMi.rotation @ body.principal_axes
+        point = oMi.rotation @ body.com + oMi.translation + axes @ m.rho[c]
+        normal = axes @ np.array([m.rho[c, 0], m.rho[c, 1], 0.0])
+        out.append((point, normal / np.linalg.norm(normal), axes[:, 2]))
+    return out
+
+
+def object_normal(spec: dict, q_obj: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
+    """The object's outward unit normal at (or nearest to) the world point ``x`` and the
+    point's distance from the edges of that face (m; ``inf`` on a sphere), from the shape."""
+    R, p = _rotation(q_obj), q_obj[:3]
+    y = R.T @ (x - p)
+    if spec["shape"] == "sphere":
+        return R @ (y / np.linalg.norm(y)), np.inf
+    if spec["shape"] == "cylinder":
+        radial = np.array([y[0], y[1], 0.0])
+        return R @ (radial / np.linalg.norm(radial)), float(spec["half_length"]) - abs(y[2])
+    half = np.asarray(spec["half_extents"], float)
+    k = int(np.argmax(np.abs(y) - half))  # the face whose plane the point is nearest outside of
+    n = np.zeros(3)
+    n[k] = np.sign(y[k])
+    edge = min(half[j] - abs(y[j]) for j in range(3) if j != k)
+    return R @ n, float(edge)
+
+
+def _cone_ratio(force: np.ndarray, inward: np.ndarray, mu: float) -> float:
+    """``|f_t| / (mu f_n)`` of a force about the unit direction it should push along."""
+    fn = float(force @ inward)
+    if fn <= 0.0:
+        return np.inf
+    return float(np.linalg.norm(force - fn * inward)) / (mu * fn)
+
+
+def _object_pose_at(m, t: float) -> np.ndarray:
+    """The object's configuration at time ``t``: centre linear, rotation by Slerp between
+    the nodes (orthonormalised)."""
+    n = int(np.clip(np.searchsorted(m.t, t, side="right") - 1, 0, len(m.t) - 2))
+    s = (t - m.t[n]) / (m.t[n + 1] - m.t[n])
+    a, b = m.q_obj[n], m.q_obj[n + 1]
+    rots = Rotation.from_matrix(np.stack([_rotation(a), _rotation(b)]))
+    R = Slerp([0.0, 1.0], rots)([s]).as_matrix()[0]
+    return np.concatenate([(1 - s) * a[:3] + s * b[:3], R.T.ravel()])
+
+
+def penetration(m, spline) -> dict:
+    """The deepest entries into the object (m, positive inside): away from the contact
+    patches and within them, with where they happen."""
+    shape = _coal_shape(m.object_spec)
+    data = m.model.pin_model.createData()
+    contact_links = {b.link: [c for c, body in enumerate(m.bodies) if body.link == b.link] for b in m.bodies}
+    times = [m.t[0]]
+    for a, b in zip(m.t[:-1], m.t[1:]):
+        times += list(a + (b - a) * np.arange(1, INSTANTS_BETWEEN + 2) / (INSTANTS_BETWEEN + 1))
+    worst = {"penetration": (0.0, "nothing enters"), "contact patch penetration": (0.0, "nothing enters")}
+    for t in times:
+        theta = spline(t)
+        q_obj = _object_pose_at(m, t)
+        points = _contact_points(m, data, theta)
+        for c in m.model.collision_distances(theta, shape, _rotation(q_obj), q_obj[:3]):
+            depth = -c.distance
+            if depth <= 0.0:
+                continue
+            key = "penetration"
+            if c.link in contact_links:
+                near = min(np.linalg.norm(c.point - points[i][0]) for i in contact_links[c.link])
+                if near <= PATCH_RADIUS:
+                    key = "contact patch penetration"
+            if depth > worst[key][0]:
+                worst[key] = (depth, f"{c.name} at t = {t:.4f} s")
+    return worst
+
+
+def _coal_shape(spec: dict):
+    from dmocc.scenario import object_from_spec
+
+    return object_from_spec(spec).coal_geometry()
+
+
+def contact_checks(m) -> dict:
+    """Cones about both normals, edge distances, and the soft contacts' axis and torsional
+    friction, at every manipulation node from the first with a contact force."""
+    data = m.model.pin_model.createData()
+    worst = {"friction cone (object normal)": (0.0, ""), "friction cone (digit normal)": (0.0, ""),
+             "edge distance": (np.inf, ""), "soft contact axis": (0.0, ""), "torsional friction": (0.0, "")}
+
+    def record(name, value, where, larger=True):
+        if (value > worst[name][0]) if larger else (value < worst[name][0]):
+            worst[name] = (value, where)
+
+    for n in range(m.nk, len(m.t)):
+        j = n - m.nk
+        points = _contact_points(m, data, m.theta[n])
+        for c, (x, n_digit, d3) in enumerate(points):
+            n_obj, edge = object_normal(m.object_spec, m.q_obj[n], x)
+            where = f"contact {c} ({m.bodies[c].link}), node {n}"
+            record("edge distance", edge - m.edge_margins[c], where, larger=False)
+            f = m.force[j, c]
+            if np.linalg.norm(f) == 0.0:  # the closure node: the contacts close at zero force
+                continue
+            record("friction cone (object normal)", _cone_ratio(f, -n_obj, m.friction), where)
+            record("friction cone (digit normal)", _cone_ratio(f, n_digit, m.friction), where)
+            if m.soft:
+                axis = np.cross(d3, _rotation(m.q_obj[n]) @ m.o_obj[c])
+                angle = float(np.arccos(min(1.0, abs(axis @ n_obj) / np.linalg.norm(axis))))
+                record("soft contact axis", angle, where)
+                fn = float(-f @ n_obj)
+                moment = m.spin[j, c] * axis
+                m_n = abs(float(moment @ n_obj))
+                record("torsional friction", np.inf if fn <= 0 else m_n / (m.torsional_friction * fn), where)
+    return worst

@@ -402,14 +402,10 @@ def object_balance(m: _Motion, gravity: np.ndarray) -> tuple[np.ndarray, np.ndar
         j = n - m.nk
         f = m.force[j].sum(axis=0)
         moment = np.zeros(3)
-        pin.forwardKinematics(m.model.pin_model, data, m.theta[n])
-        for c, body in enumerate(m.bodies):
-            oMi = data.oMi[body.pin_joint]
-            axes = oMi.rotation @ body.principal_axes
-            point = oMi.rotation @ body.com + oMi.translation + axes @ m.rho[c]
+        for c, (point, _, d3) in enumerate(contact_audit.contact_points(m, data, m.theta[n])):
             moment += np.cross(point - x[n], m.force[j, c])
             if m.spin[j, c]:
-                moment += np.cross(axes[:, 2], R[n] @ m.o_obj[c]) * m.spin[j, c]
+                moment += np.cross(d3, R[n] @ m.o_obj[c]) * m.spin[j, c]
         h_prev = m.t[n] - m.t[n - 1]
         h_next = m.t[n + 1] - m.t[n] if n < N else 0.0
         v_prev = (x[n] - x[n - 1]) / h_prev

@@ -44,7 +44,7 @@ def _rotation(q12: np.ndarray) -> np.ndarray:
     return q12[3:12].reshape(3, 3).T  # directors as columns
 
 
-def _contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per contact: its world point on the digit, the digit surface's outward normal there,
     and the digit's axis d3 (Pinocchio's placement of the contact body)."""
     pin.forwardKinematics(m.model.pin_model, data, theta)
@@ -108,7 +108,7 @@ def penetration(m, spline) -> dict:
     for t in times:
         theta = spline(t)
         q_obj = _object_pose_at(m, t)
-        points = _contact_points(m, data, theta)
+        points = contact_points(m, data, theta)
         for c in m.model.collision_distances(theta, shape, _rotation(q_obj), q_obj[:3]):
             depth = -c.distance
             if depth <= 0.0:
@@ -142,7 +142,7 @@ def contact_checks(m) -> dict:
 
     for n in range(m.nk, len(m.t)):
         j = n - m.nk
-        points = _contact_points(m, data, m.theta[n])
+        points = contact_points(m, data, m.theta[n])
         for c, (x, n_digit, d3) in enumerate(points):
             n_obj, edge = object_normal(m.object_spec, m.q_obj[n], x)
             where = f"contact {c} ({m.bodies[c].link}), node {n}"

@@ -168,13 +168,18 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
         np.testing.assert_array_equal(back.multipliers[name], sol0.multipliers[name])
     again = problem.solve("J0", initial_guess=back)
     # J0 with the smoothing term is a true minimum: the restart from the polished point takes a
-    # few iterations (3 measured) and ends where it started: the same smoothed cost to IPOPT's
-    # tolerance (1.3e-6 relative measured)
+    # few iterations and ends where it started: the same smoothed cost to IPOPT's tolerance
+    # (1.3e-5 relative measured; another local optimum differs by percents)
     assert again.success and again.iterations <= 10 and "(from its multipliers)" in again.status
-    rate = [float(problem.smoothing_function(problem.program.pack(s.variables))) for s in (sol0, again)]
-    assert rate[1] == pytest.approx(rate[0], rel=1e-5)
-    for name, value in sol0.variables.items():  # measured: 3.4e-6 at most (rad, N m, N)
-        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-5)
+    weights = sol0.multipliers["smoothing"]  # the two smoothing terms' weights (torques, contact forces)
+    rate = [float(weights @ np.ravel(problem.smoothing_function(problem.program.pack(s.variables))))
+            for s in (sol0, again)]
+    assert rate[1] == pytest.approx(rate[0], rel=1e-4)
+    # measured: torques, forces and the object within 1.7e-5 (N m, N, m); the joint angles within
+    # 2.0e-3 rad: the light distal phalanges' angles barely change the smoothed cost (a step of
+    # 2e-3 rad at node 1 moves their torques by 7e-6 N m), so IPOPT's one step slides along them
+    for name, value in sol0.variables.items():
+        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-2 if name == "theta" else 1e-4)
     capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only
     assert "(from its multipliers)" in capped.status and "retried" not in capped.status
     back.multipliers = {}
@@ -232,8 +237,10 @@ def test_quality_at_closure_agrees_with_the_textbook_grasp_matrix(tip_pinch):
 def test_contacts_after_closure_have_no_redundant_rows(name, shared):
     """Two contacts on one phalanx: at the closure posture the full contact rows (three per
     contact) are rank-deficient by one per shared phalanx in the hand's joint angles and the
-    object's six motions, and they vanish; the rows kept after closure vanish there too, are
-    that many fewer and have full rank (independent reference: the rank of the full rows)."""
+    object's six motions, and they vanish; the rows kept after closure, with the alignment
+    rows held with them, vanish there too and have full rank (independent reference: the
+    rank of the full rows). Both scenarios' objects are boxes: there the first contact's
+    alignment rows keep the second point in the face, so its row along the normal goes too."""
     import casadi as ca
 
     from dmocc.lagrangian import rigid_body_null_space
@@ -243,10 +250,14 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
     theta, xi = ca.SX.sym("theta", problem.model.nu), ca.SX.sym("xi", 6)
     qo = problem.q_obj_start + rigid_body_null_space(ca.DM(problem.q_obj_start)) @ xi
     rho, rho_o = ca.DM(c["rho"]), ca.DM(c["rho_obj"])
-    full = problem._contact_rows(problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0))
-    held = problem._contact_rows(problem.model.Phi(theta), qo, rho, rho_o, ca.DM(problem.nc, 0), held=True)
+    q = problem.model.Phi(theta)
+    full = problem._contact_rows(q, qo, rho, rho_o, ca.DM(problem.nc, 0))
+    held = problem._contact_rows(q, qo, rho, rho_o, ca.DM(problem.nc, 0), held=True)
+    aligned = problem._alignment_rows(q, qo, rho, rho_o)
+    assert held.shape[0] == 3 * problem.nc - 2 * shared
+    assert aligned.shape[0] == 2 * (problem.nc - shared)
     at = dict(theta=c["theta"], xi=np.zeros(6))
-    for rows in (full, held):
+    for rows in (full, ca.vertcat(held, aligned)):
         f = ca.Function("f", [theta, xi], [rows, ca.jacobian(rows, ca.vertcat(theta, xi))])
         value, jac = (np.asarray(a) for a in f(at["theta"], at["xi"]))
         assert np.max(np.abs(value)) < 1e-8
@@ -254,7 +265,7 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
         if rows is full:
             assert (jac.shape[0], rank) == (3 * problem.nc, 3 * problem.nc - shared)
         else:
-            assert (jac.shape[0], rank) == (3 * problem.nc - shared,) * 2
+            assert rank == jac.shape[0]
 
 
 @pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"])
@@ -356,4 +367,4 @@ def test_attempts_after_a_restart_keep_the_scaling_of_the_solution(tip_pinch, mo
     assert not sol.success and len(weights) == 3
     for w in weights:  # the objective weights, then the smoothing weight the solution kept
         np.testing.assert_array_equal(w[:5], scaled)
-        assert w[5] == sol0.multipliers["smoothing"][0]
+        np.testing.assert_array_equal(w[5:7], sol0.multipliers["smoothing"])

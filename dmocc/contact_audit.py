@@ -9,8 +9,8 @@ check                      what it measures (limit in ``dmocc.audit.LIMITS``)
 penetration                the deepest entry of any collision geometry of the hand into the
                            object (coal's signed distance, m), at every node and three
                            instants between consecutive nodes (joint angles on the audit's
-                           spline, the object's pose interpolated: centre linearly, rotation
-                           by scipy's Slerp); a contact digit's geometry is excepted where
+                           spline, the object's on :class:`ObjectPath`: a clamped cubic spline
+                           and scipy's RotationSpline); a contact digit's geometry is excepted where
                            coal's deepest point lies within ``PATCH_RADIUS`` of its contact
                            point (that is the next check)
 contact patch penetration  the same for the contact digits near their contact points
@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline
 
 PATCH_RADIUS = 5e-3  # m: around a contact point, a contact digit may enter by the patch limit
 INSTANTS_BETWEEN = 3  # interpolated instants between consecutive nodes for the penetration checks
@@ -84,15 +85,26 @@ def _cone_ratio(force: np.ndarray, inward: np.ndarray, mu: float) -> float:
     return float(np.linalg.norm(force - fn * inward)) / (mu * fn)
 
 
-def _object_pose_at(m, t: float) -> np.ndarray:
-    """The object's configuration at time ``t``: centre linear, rotation by Slerp between
-    the nodes (orthonormalised)."""
-    n = int(np.clip(np.searchsorted(m.t, t, side="right") - 1, 0, len(m.t) - 2))
-    s = (t - m.t[n]) / (m.t[n + 1] - m.t[n])
-    a, b = m.q_obj[n], m.q_obj[n + 1]
-    rots = Rotation.from_matrix(np.stack([_rotation(a), _rotation(b)]))
-    R = Slerp([0.0, 1.0], rots)([s]).as_matrix()[0]
-    return np.concatenate([(1 - s) * a[:3] + s * b[:3], R.T.ravel()])
+class ObjectPath:
+    """The object's pose between the nodes, as smooth as the hand's: at rest on its support
+    up to node ``k + S - 1`` (the last one the support holds), then its centre on a cubic spline
+    clamped at rest at both ends (it leaves its support at rest and ends at rest, like the
+    hand's spline) and its rotation on scipy's ``RotationSpline``. Interpolated linearly while
+    the hand followed its spline, a lifted object separated from a digit lying flat on it by
+    ``a h^2 / 8`` between nodes (0.01-0.05 mm in the box grasps)."""
+
+    def __init__(self, m):
+        self.start = min(m.nk + m.support - 1, len(m.t) - 2)
+        t, q = m.t[self.start:], m.q_obj[self.start:]
+        self.t0, self.rest = t[0], q[0]
+        self.centre = CubicSpline(t, q[:, :3], axis=0, bc_type="clamped")
+        self.rotation = RotationSpline(t, Rotation.from_matrix(np.stack([_rotation(a) for a in q])))
+
+    def __call__(self, t: float) -> np.ndarray:
+        if t <= self.t0:
+            return self.rest
+        R = self.rotation([t]).as_matrix()[0]
+        return np.concatenate([self.centre(t), R.T.ravel()])
 
 
 def penetration(m, spline) -> dict:
@@ -101,13 +113,14 @@ def penetration(m, spline) -> dict:
     shape = _coal_shape(m.object_spec)
     data = m.model.pin_model.createData()
     contact_links = {b.link: [c for c, body in enumerate(m.bodies) if body.link == b.link] for b in m.bodies}
+    path = ObjectPath(m)
     times = [m.t[0]]
     for a, b in zip(m.t[:-1], m.t[1:]):
         times += list(a + (b - a) * np.arange(1, INSTANTS_BETWEEN + 2) / (INSTANTS_BETWEEN + 1))
     worst = {"penetration": (0.0, "nothing enters"), "contact patch penetration": (0.0, "nothing enters")}
     for t in times:
         theta = spline(t)
-        q_obj = _object_pose_at(m, t)
+        q_obj = path(t)
         points = contact_points(m, data, theta)
         for c in m.model.collision_distances(theta, shape, _rotation(q_obj), q_obj[:3]):
             depth = -c.distance

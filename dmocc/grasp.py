@@ -77,7 +77,10 @@ OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
 # hardly smoothed: they jumped at closure (RNEA 30-60 % off there); over the spread of their
 # gravity torques over the joint ranges 12 %, but the forearm (a 5 N m spread, 0.3 N m used in
 # a pinch) then spiked at closure in J2 (RNEA 28 %); hence the torques' range along the guess.
-SMOOTHING = 1e-2
+# At 1e-2 the forearm, which J2 leaves out, still decelerated in two steps at the closure node
+# and kinked at lift-off in the box grasps (palmar J2: RNEA 17 % of its range off at closure,
+# oscillation 0.16); at 1e-1 (with six support steps) 6 % and 0.095.
+SMOOTHING = 1e-1
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
 _CONTACT_DEPTH = 0.5e-3  # m: how far a contact digit's clearance rows may go below zero (its axis is one radius off)
 _CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)

@@ -32,11 +32,12 @@ MAX_STEP_ACCELERATION = 3.0
 # third differences), a third of the acceleration bound
 MAX_STEP_JERK = 1.0
 # manipulation steps the object stays on its support while the contact forces build up
-# (``support_steps``): 4 steps, 0.1 s at the default grid's longest steps. Grip and load forces
+# (``support_steps``): 6 steps, 0.15 s at the default grid's longest steps. Grip and load forces
 # rise before the object lifts off (the loading phase of a precision grip, Johansson & Westling,
 # Exp Brain Res 56, 1984); with one step the forces jumped from zero to the lift in two steps,
-# and the thumb's acceleration with them (RNEA 30 % off at the closure node)
-SUPPORT_STEPS = 4
+# and the thumb's acceleration with them (RNEA 30 % off at the closure node); with four the
+# forearm's torque still kinked at lift-off in the box grasps (oscillation 0.10-0.16 of its range)
+SUPPORT_STEPS = 6
 # m per step: how far a contact point may move in the last reaching step (twice that in the
 # one before, three times before that: ``landing_step``). The contacts close at zero force and
 # the support holds the object still, so a contact point that arrived at speed stopped within

@@ -75,7 +75,17 @@ def test_soft_contact_quality_uses_the_textbook_soft_finger(solved_j0):
     normals = -np.array([problem.obj.contact_frame(qo, v["rho_obj"][c], problem.faces[c])[:, 0]
                          for c in range(problem.nc)])
     textbook = grasp_matrix_from_contacts(points, normals, qo[:3], "soft")
-    assert problem.quality_at_closure(sol)["Q1"] == pytest.approx(isotropy_index(textbook), rel=1e-12)
+    # written out by hand: per contact the force columns [I; [p - c]x] and the spin column
+    # [0; n] (the moment about the normal, SynGrasp's soft finger), in the contact frame's
+    # order used by quality (force columns, then the spin)
+    by_hand = []
+    for p, n in zip(points, normals):
+        r = p - qo[:3]
+        skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+        by_hand.append(np.hstack([np.vstack([np.eye(3), skew]), np.concatenate([np.zeros(3), n])[:, None]]))
+    by_hand = np.hstack(by_hand)
+    np.testing.assert_allclose(textbook, by_hand, rtol=0, atol=1e-12)
+    assert problem.quality_at_closure(sol)["Q1"] == pytest.approx(isotropy_index(by_hand), rel=1e-12)
     # the contact rows' own G differs from it in the spin columns only (their axis is d3 x o)
     import casadi as ca
     from dmocc.lagrangian import rigid_body_null_space

@@ -10,19 +10,23 @@ Run ``dmocc COMMAND --help`` for each command's options.
 from __future__ import annotations
 
 import argparse
-
 import json
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
-from pathlib import Path
+
+from dmocc.solution import writable_directory
 
 
 def _check_hand(args: argparse.Namespace) -> int:
     from dmocc.checks import check_hand
     from hand_models import HandModelError, load_hand
 
+    if args.samples < 1:
+        print(f"dmocc: --samples must be at least 1 (nothing is checked with {args.samples})", file=sys.stderr)
+        return 2
     try:
         model = load_hand(args.hand, floating_base=args.floating_base)
     except (HandModelError, FileNotFoundError) as err:
@@ -61,6 +65,34 @@ def _generate_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate(args: argparse.Namespace) -> int:
+    import tomllib
+
+    from dmocc.runner import load_study
+    from dmocc.scenario import load
+
+    bad = 0
+    for name in args.files:
+        try:
+            path = Path(name)
+            is_study = False
+            if path.suffix:
+                with open(path, "rb") as f:
+                    raw = tomllib.load(f)
+                is_study = not ({"hand", "contacts"} & set(raw))
+            if is_study:
+                study = load_study(path)
+                print(f"{name}: a valid study ({study.kind}, {len(study.cases)} cases, {study.n_tasks} tasks)")
+            else:
+                sc = load(name)
+                print(f"{name}: a valid scenario ({sc.name}: {sc.hand} hand, {sc.contact_model} contacts, "
+                      f"N_k = {sc.nodes_reaching}, N_m = {sc.nodes_manipulation})")
+        except (OSError, ValueError, tomllib.TOMLDecodeError) as err:
+            bad += 1
+            print(f"dmocc: {err}", file=sys.stderr)
+    return 2 if bad else 0
+
+
 def _solve(args: argparse.Namespace) -> int:
     from dmocc.scenario import load
     from dmocc.solution import GraspSolution
@@ -72,17 +104,24 @@ def _solve(args: argparse.Namespace) -> int:
         scenario = load(args.scenario).with_grid(args.grid)
         if args.hand:
             scenario = scenario.with_hand(args.hand)
-    except (FileNotFoundError, ValueError) as err:
+        writable_directory(args.out)
+    except (OSError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     print(f"building the optimal control problem of {scenario.name} ...", file=sys.stderr, flush=True)
     problem = scenario.problem()
     print(f"built in {problem.build_time:.1f} s: {problem.problem_size()}", file=sys.stderr)
-    guess = GraspSolution.load(args.guess) if args.guess else None
+    from dmocc.program import GuessMismatch
+
     print(f"solving {args.objective} with {args.solver} ...", file=sys.stderr, flush=True)
     options = None if args.max_iter is None else {"max_iter": args.max_iter}
-    solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, options=options,
-                             verbose=not args.quiet)
+    try:
+        guess = GraspSolution.load(args.guess) if args.guess else None
+        solution = problem.solve(args.objective, initial_guess=guess, solver=args.solver, options=options,
+                                 verbose=not args.quiet)
+    except (OSError, GuessMismatch) as err:
+        print(f"dmocc: --guess {args.guess}: {err}", file=sys.stderr)
+        return 2
     from dmocc.audit import audit
 
     solution.info["quality"] = problem.quality_at_closure(solution)
@@ -105,9 +144,10 @@ def _study(args: argparse.Namespace) -> int:
     from dmocc.study import run_study
 
     try:
-        tables = run_study(load(args.scenario).with_grid(args.grid), args.out, solver=args.solver,
-                           verbose=args.verbose)
-    except (FileNotFoundError, ValueError) as err:
+        scenario = load(args.scenario).with_grid(args.grid)
+        writable_directory(args.out)
+        tables = run_study(scenario, args.out, solver=args.solver, verbose=args.verbose)
+    except (OSError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     failed = [j for j, s in tables["status"].items() if not s["success"]]
@@ -164,7 +204,9 @@ def _refine(args: argparse.Namespace) -> int:
         return 2
     try:
         scenario = load(args.scenario)
-    except (FileNotFoundError, ValueError) as err:
+        if args.out:
+            writable_directory(args.out)
+    except (OSError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     solutions, changes = refine(scenario, args.objective, args.levels, args.out,
@@ -259,17 +301,27 @@ def _synergies(args: argparse.Namespace) -> int:
 
 
 def _run_study(args: argparse.Namespace) -> int:
-    from dmocc.runner import STUDY_DIR, load_study, run_study
+    from dmocc.runner import STUDY_DIR, StudyInUse, load_study, run_study
 
     path = Path(args.study)
     if not path.suffix:
         path = STUDY_DIR / f"{args.study}.toml"
     try:
         study = load_study(path)
+        writable_directory(args.out)
     except (OSError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
-    rows = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed)
+    try:
+        rows = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
+                         retry_failed=args.retry_failed)
+    except StudyInUse as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dmocc: interrupted; the finished tasks are kept in {args.out}, the ones in flight were removed: "
+              f"the same command resumes the study", file=sys.stderr)
+        return 130
     failed = [r["task"] for r in rows if not r["success"]]
     print(f"catalogue: {Path(args.out) / 'catalogue.csv'} ({len(rows)} tasks, {len(failed)} failed)")
     if rows:
@@ -352,6 +404,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "to 3000, after at most 150 from the multipliers of a --guess of the same objective; "
                         "SQP 500)")
     p.set_defaults(func=_solve)
+
+    p = sub.add_parser("validate", help="check scenario and study files without solving",
+                       description="Check each file against its schema (dmocc.schema): unknown keys (with the "
+                                   "closest valid one), types, finite numbers, physical ranges, ordered bounds; "
+                                   "for a study also each grid value and draw bound on each of its scenarios, "
+                                   "and its [solver] options with IPOPT. Exit 2 if any file fails.")
+    p.add_argument("files", nargs="+", help="scenario or study .toml files, or bundled scenario names")
+    p.set_defaults(func=_validate)
 
     p = sub.add_parser("study", help="solve J0..J4 for a scenario and write the thesis' tables and figures",
                        description="J0 for feasibility, then J1-J4 warm-started from it; writes each solution, "

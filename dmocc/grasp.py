@@ -59,7 +59,7 @@ import numpy as np
 import pinocchio as pin
 
 from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_null_space
-from dmocc.program import MathematicalProgram
+from dmocc.program import GuessMismatch, MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
 from hand_models.objects import Box, Cylinder, default_face
@@ -1005,7 +1005,15 @@ class GraspProblem:
             values = initial_guess
         else:
             values = initial_guess.variables
-        x0 = self.program.pack(values)
+        try:
+            x0 = self.program.pack(values)
+        except GuessMismatch as err:
+            origin = ""
+            if hasattr(initial_guess, "scenario"):
+                info = initial_guess.info
+                origin = f" from scenario {initial_guess.scenario} (N_k = {info.get('N_k')}, N_m = {info.get('N_m')})"
+            raise GuessMismatch(f"the initial guess{origin} does not fit scenario {self.scenario.name} "
+                                f"(N_k = {self.nk}, N_m = {self.nm}): {err}") from None
         # Scale each objective term by its value at the initial guess, so that the solver sees
         # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2): this changes the
         # scaling of the problem, not its minimiser; reported objective values are unscaled.

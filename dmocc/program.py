@@ -457,7 +457,10 @@ class MathematicalProgram:
         x = self.initial_guess_vector()
         for b in self._vars:
             if b.name in values:
-                x[b.offset:b.offset + b.size] = _broadcast(values[b.name], b.sym.shape, b.size)
+                try:
+                    x[b.offset:b.offset + b.size] = _broadcast(values[b.name], b.sym.shape, b.size)
+                except ValueError as err:
+                    raise GuessMismatch(f"variable {b.name!r}: {err}") from None
         return x
 
 
@@ -490,13 +493,17 @@ def _fn_name(name: str) -> str:
     return cleaned if cleaned[:1].isalpha() else f"prog_{cleaned}"
 
 
+class GuessMismatch(ValueError):
+    """An initial guess whose values do not fit the program's variables."""
+
+
 def _broadcast(value, shape, size) -> np.ndarray:
     arr = np.asarray(value, float)
     if arr.size == 1:
         return np.full(size, float(arr.reshape(-1)[0]))
     rows, cols = (shape[0], 1) if len(shape) == 1 else shape
     if arr.size != size:
-        raise ValueError(f"value of size {arr.size} does not fit shape {tuple(shape)}")
+        raise ValueError(f"a value of shape {arr.shape} does not fit its shape {tuple(shape)}")
     return arr.reshape(rows, cols).ravel(order="F")  # CasADi is column-major
 
 

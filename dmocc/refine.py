@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dmocc.scenario import Scenario, _from_dict
+from dmocc.scenario import Scenario, with_values
 
 
 @dataclass
@@ -47,16 +47,16 @@ class LevelChange:
 def refined(scenario: Scenario, factor: int) -> Scenario:
     """``scenario`` with ``factor`` times the nodes per phase and its per-step bounds
     rescaled to the same velocities, accelerations and support time."""
-    raw = dict(scenario.raw)
-    raw["nodes_reaching"] = scenario.nodes_reaching * factor
-    raw["nodes_manipulation"] = scenario.nodes_manipulation * factor
-    raw["max_step_rotation"] = scenario.max_step_rotation / factor
-    raw["max_step_acceleration"] = scenario.max_step_acceleration / factor**2
-    raw["max_step_jerk"] = scenario.max_step_jerk / factor**3
-    raw["support_steps"] = scenario.support_steps * factor
-    raw["landing_step"] = scenario.landing_step / factor**2
-    raw["landing_steps"] = scenario.landing_steps * factor
-    return _from_dict(raw, scenario.source)
+    return with_values(scenario, {
+        "nodes_reaching": scenario.nodes_reaching * factor,
+        "nodes_manipulation": scenario.nodes_manipulation * factor,
+        "max_step_rotation": scenario.max_step_rotation / factor,
+        "max_step_acceleration": scenario.max_step_acceleration / factor**2,
+        "max_step_jerk": scenario.max_step_jerk / factor**3,
+        "support_steps": scenario.support_steps * factor,
+        "landing_step": scenario.landing_step / factor**2,
+        "landing_steps": scenario.landing_steps * factor,
+    })
 
 
 def _phase_times(nk: int, nm: int, T: np.ndarray) -> np.ndarray:

@@ -24,6 +24,11 @@ Every task (one case x one objective) writes ``tasks/<id>/`` atomically: it is b
 under a temporary name and renamed when complete, so an interrupted study loses only
 the tasks in flight. Running the same command again skips finished tasks (failed ones
 too, unless ``retry_failed``). Each completed solve appends a line to ``solves.log``.
+A run holds ``.lock`` in the folder (a second run on it stops at once, :class:`StudyInUse`).
+Ctrl-C stops a run within seconds: the workers (which ignore the terminal's SIGINT) are
+terminated, the tasks in flight are removed, neither done nor failed, and
+``KeyboardInterrupt`` reaches the caller; the same command resumes the study,
+and its catalogue is the one an uninterrupted run writes.
 ``catalogue.csv`` and ``catalogue.parquet`` hold one row per task; ``study.json``
 records the study, the seed, the drawn parameters and the package versions. Local
 workers are spawned with one BLAS thread each, as Dask's workers are, so both paths
@@ -40,6 +45,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import time
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
@@ -49,7 +55,6 @@ from typing import Callable
 
 import numpy as np
 
-KINDS = ("grasp", "thumb_workspace")
 STUDY_DIR = Path(__file__).parent / "studies"
 
 
@@ -84,23 +89,23 @@ class Study:
 
 
 def load_study(path: str | Path) -> Study:
-    """Read a study file and expand its grid and random draws into cases."""
+    """Read a study file, check it (:func:`dmocc.schema.validate_study`: its keys, and each
+    grid value and draw bound on each base scenario) and expand its grid and random draws
+    into cases."""
+    from dmocc.schema import SchemaError, validate_study
+
     path = Path(path)
-    with open(path, "rb") as f:
-        raw = tomllib.load(f)
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except tomllib.TOMLDecodeError as err:
+        raise SchemaError(f"study {path}: not a TOML file: {err}") from None
+    validate_study(raw, str(path))
     kind = raw.get("kind", "grasp")
-    if kind not in KINDS:
-        raise ValueError(f"study {path}: kind must be one of {KINDS}, not {kind!r}")
     seed = int(raw.get("seed", 0))
     grid = raw.get("grid", {})
     rand = dict(raw.get("random", {}))
     n_draws = int(rand.pop("n", 0))
-    for key, values in grid.items():
-        if not isinstance(values, list) or not values:
-            raise ValueError(f"study {path}: grid.{key} must be a non-empty list")
-    for key, bounds in rand.items():
-        if not (isinstance(bounds, list) and len(bounds) == 2 and bounds[0] <= bounds[1]):
-            raise ValueError(f"study {path}: random.{key} must be [low, high]")
     points = [dict(zip(grid, values)) for values in itertools.product(*grid.values())] or [{}]
     if n_draws:
         rng = np.random.default_rng(seed)
@@ -109,9 +114,6 @@ def load_study(path: str | Path) -> Study:
     if kind == "grasp":
         bases = raw.get("scenarios") or [raw.get("scenario", "tip_pinch_hard")]
         objectives = tuple(raw.get("objectives", ["J0"]))
-        bad = [o for o in objectives if o not in ("J0", "J1", "J2", "J3", "J4")]
-        if bad:
-            raise ValueError(f"study {path}: unknown objectives {bad}")
         objectives = tuple(["J0"] + [o for o in objectives if o != "J0"]) if "J0" in objectives else objectives
         settings = {}
     else:
@@ -178,14 +180,10 @@ def _done(task_dir: Path, retry_failed: bool) -> dict | None:
 
 
 def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_failed: bool) -> list[dict]:
-    from dmocc.scenario import _from_dict, load
+    from dmocc.scenario import load, with_values
     from dmocc.solution import GraspSolution
 
-    base = load(case.base)
-    raw = json.loads(json.dumps(base.raw))
-    for key, value in case.params.items():
-        _set(raw, key, value)
-    scenario = _from_dict(raw, base.source)
+    scenario = with_values(load(case.base), case.params)
     records, problem, j0 = [], None, None
     for task_id, objective in zip(case.task_ids("grasp"), case.objectives):
         task_dir = out / "tasks" / task_id
@@ -302,7 +300,13 @@ def run_study(study: Study | str | Path, out: str | Path, workers: int | None = 
         study = load_study(study)
     out = Path(out)
     (out / "tasks").mkdir(parents=True, exist_ok=True)
-    for stale in (out / "tasks").glob(".tmp-*"):  # tasks that were in flight when a run was killed
+    with _locked(out):
+        return _run_locked(study, out, workers, scheduler, retry_failed, echo)
+
+
+def _run_locked(study: Study, out: Path, workers: int | None, scheduler: str | None, retry_failed: bool,
+                echo: Callable[[str], None]) -> list[dict]:
+    for stale in (out / "tasks").glob(".tmp-*"):  # tasks that were in flight when a run was stopped
         shutil.rmtree(stale, ignore_errors=True)
     meta = {"name": study.name, "kind": study.kind, "seed": study.seed, "study": study.source,
             "cases": [{"index": c.index, "base": c.base, "params": c.params, "tasks": c.task_ids(study.kind)}
@@ -318,16 +322,68 @@ def run_study(study: Study | str | Path, out: str | Path, workers: int | None = 
         if scheduler:
             _run_dask(todo, args, scheduler, progress, finished)
         elif todo:
-            with _single_threaded(), ProcessPoolExecutor(max_workers=workers,
-                                                          mp_context=multiprocessing.get_context("spawn")) as pool:
-                from concurrent.futures import as_completed
-
-                futures = [pool.submit(run_case, study.kind, c, *args[1:]) for c in todo]
-                for fut in as_completed(futures):
-                    progress.update([r for r in fut.result() if r["task"] not in finished])
+            _run_pool(todo, args, workers, progress, finished)
+    except KeyboardInterrupt:
+        for stale in (out / "tasks").glob(".tmp-*"):  # the tasks in flight: neither done nor failed
+            shutil.rmtree(stale, ignore_errors=True)
+        raise
     finally:
         progress.close()
     return write_catalogue(study, out)
+
+
+class StudyInUse(RuntimeError):
+    """Another run holds the study folder."""
+
+
+@contextlib.contextmanager
+def _locked(out: Path):
+    """Hold ``out/.lock`` (an advisory lock: the system drops it when the process ends, however
+    it ends) for the run, so that two runs never share a folder."""
+    import fcntl
+
+    fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+            raise StudyInUse(f"study folder {out} is in use by {holder}; wait for that run or use another "
+                             f"--out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"process {os.getpid()} on {platform.node()} since {time.strftime('%Y-%m-%d %H:%M:%S')}"
+                      .encode(), 0)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _worker_start() -> None:
+    """Pool workers ignore SIGINT: a Ctrl-C at the terminal (sent to the whole process group)
+    would otherwise stop a worker's solve through CasADi's interrupt check, and the task be
+    saved as failed; the parent stops them instead."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_pool(todo: list[Case], args: tuple, workers: int, progress: _Progress, finished: set) -> None:
+    from concurrent.futures import as_completed
+
+    with _single_threaded():
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_start)
+        try:
+            futures = [pool.submit(run_case, args[0], c, *args[1:]) for c in todo]
+            for fut in as_completed(futures):
+                progress.update([r for r in fut.result() if r["task"] not in finished])
+        except KeyboardInterrupt:
+            processes = list((pool._processes or {}).values())  # the executor has no public kill
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in processes:
+                proc.terminate()
+            for proc in processes:
+                proc.join(timeout=5)
+            raise
+        pool.shutdown(wait=True)
 
 
 # One BLAS/OpenMP thread per worker, as Dask's nanny sets for its workers: no
@@ -360,8 +416,12 @@ def _run_dask(todo: list[Case], args: tuple, scheduler: str, progress: _Progress
     with Client(scheduler, timeout=30) as client:
         progress.say(f"Dask scheduler {scheduler}: {len(client.scheduler_info()['workers'])} workers")
         futures = [client.submit(run_case, args[0], c, *args[1:], pure=False, key=f"case-{c.index}") for c in todo]
-        for fut in as_completed(futures):
-            progress.update([r for r in fut.result() if r["task"] not in finished])
+        try:
+            for fut in as_completed(futures):
+                progress.update([r for r in fut.result() if r["task"] not in finished])
+        except KeyboardInterrupt:
+            client.cancel(futures)
+            raise
 
 
 def write_catalogue(study: Study, out: Path) -> list[dict]:

@@ -11,12 +11,15 @@ builds the optimal control problem (:class:`dmocc.grasp.GraspProblem`).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from dmocc.schema import SchemaError, validate_scenario
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 # deg: the largest rotation of a joint or the object in one time step unless a scenario says
@@ -122,15 +125,18 @@ class Scenario:
             raise ValueError(f"grid must be 'resolved' or 'thesis', not {grid!r}")
         if self.thesis_nodes is None:
             raise ValueError(f"scenario {self.source or self.name}: no 'thesis_nodes' for --grid thesis")
-        raw = dict(self.raw)
-        raw["nodes_reaching"], raw["nodes_manipulation"] = self.thesis_nodes
-        return _from_dict(raw, self.source)
+        n_k, n_m = self.thesis_nodes
+        return with_values(self, {"nodes_reaching": n_k, "nodes_manipulation": n_m})
 
     def with_hand(self, hand: str) -> "Scenario":
-        """The same task with another hand model (a bundled name or a URDF path)."""
-        raw = dict(self.raw)
-        raw["hand"] = hand
-        return _from_dict(raw, self.source)
+        """The same task with another hand model: a bundled name, or a URDF path relative to
+        the current folder (a path inside a scenario file is relative to that file)."""
+        path = Path(hand)
+        if path.suffix:
+            if not path.is_file():
+                raise FileNotFoundError(f"hand {hand!r}: no such URDF file (looked at {path.resolve()})")
+            hand = str(path.resolve())
+        return with_values(self, {"hand": hand})
 
 
 def _flatten(d, prefix=""):
@@ -150,67 +156,77 @@ def available() -> list[str]:
 
 
 def load(name_or_path: str | Path) -> Scenario:
-    """Load a bundled scenario by name (``tip_pinch_hard``, ...) or a scenario file."""
+    """Load a bundled scenario by name (``tip_pinch_hard``, ...) or a scenario file (a path,
+    relative to the current folder); the file is checked against :mod:`dmocc.schema`."""
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
     if not path.is_file():
         raise FileNotFoundError(f"no scenario {str(name_or_path)!r}; bundled scenarios: {available()}")
-    with open(path, "rb") as f:
-        raw = tomllib.load(f)
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except tomllib.TOMLDecodeError as err:
+        raise SchemaError(f"scenario {path}: not a TOML file: {err}") from None
     return _from_dict(raw, str(path))
 
 
-def _require(raw: dict, key: str, source: str):
-    if key not in raw:
-        raise ValueError(f"scenario {source}: missing key {key!r}")
-    return raw[key]
+def with_values(scenario: Scenario, values: dict) -> Scenario:
+    """``scenario`` with some keys changed (dotted for tables: ``{"task.lift": 0.03}``), checked
+    again; the source stays the scenario's file."""
+    raw = copy.deepcopy(scenario.raw)
+    for dotted, value in values.items():
+        keys = dotted.split(".")
+        node = raw
+        for k in keys[:-1]:
+            if not isinstance(node.get(k, {}), dict):
+                raise SchemaError(f"scenario {scenario.source}: {dotted}: '{k}' is not a table")
+            node = node.setdefault(k, {})
+        node[keys[-1]] = value
+    return _from_dict(raw, scenario.source)
 
 
 def _from_dict(raw: dict, source: str) -> Scenario:
-    contacts = []
-    for i, c in enumerate(_require(raw, "contacts", source)):
-        for key in ("body", "rho_lower", "rho_upper"):
-            if key not in c:
-                raise ValueError(f"scenario {source}: contacts[{i}] needs {key!r}")
-        contacts.append(ContactSpec(c["body"], tuple(c["rho_lower"]), tuple(c["rho_upper"]), c.get("face"),
-                                    c.get("role", "thumb" if c["body"].startswith("thumb") else "finger")))
-    model = _require(raw, "contact_model", source)
-    if model not in ("hard", "soft"):
-        raise ValueError(f"scenario {source}: contact_model must be 'hard' or 'soft', not {model!r}")
-    obj = dict(_require(raw, "object", source))
-    if obj.get("shape") not in ("box", "cylinder", "sphere"):
-        raise ValueError(f"scenario {source}: object.shape must be box, cylinder or sphere")
-    friction = float(_require(raw, "friction", source))
-    if friction < 0:
-        raise ValueError(f"scenario {source}: friction must be >= 0")
-    if model == "soft" and float(raw.get("torsional_friction", 0.0)) <= 0:
-        raise ValueError(f"scenario {source}: soft contacts need torsional_friction > 0 (m: the largest "
-                         f"moment about the normal per newton of normal force)")
+    v = validate_scenario(raw, source)
+    contacts = tuple(ContactSpec(c.body, tuple(c.rho_lower), tuple(c.rho_upper), c.face,
+                                 c.role or ("thumb" if c.body.startswith("thumb") else "finger"))
+                     for c in v.contacts)
+
+    def given(key, default):
+        value = getattr(v, key)
+        return default if value is None else value
+
+    support, landing = given("support_steps", SUPPORT_STEPS), given("landing_steps", 3)
+    if support > v.nodes_manipulation - 2:
+        raise SchemaError(f"scenario {source}: support_steps = {support}{'' if v.support_steps else ' (the default)'}"
+                          f": must be at most nodes_manipulation - 2 = {v.nodes_manipulation - 2}")
+    if landing >= v.nodes_reaching:
+        raise SchemaError(f"scenario {source}: landing_steps = {landing}{'' if v.landing_steps else ' (the default)'}"
+                          f": must be below nodes_reaching = {v.nodes_reaching}")
     return Scenario(
-        name=raw.get("name", Path(source).stem),
-        description=raw.get("description", ""),
-        hand=_require(raw, "hand", source),
-        contact_model=model,
-        friction=friction,
-        torsional_friction=float(raw.get("torsional_friction", 0.0)),
-        nodes_reaching=int(_require(raw, "nodes_reaching", source)),
-        nodes_manipulation=int(_require(raw, "nodes_manipulation", source)),
-        duration_bounds=tuple(raw.get("duration_bounds", (0.01, 0.5))),
-        duration_initial=float(raw.get("duration_initial", 0.1)),
-        object=obj,
-        contacts=tuple(contacts),
-        start=dict(raw.get("start", {})),
+        name=v.name or Path(source).stem,
+        description=v.description,
+        hand=v.hand,
+        contact_model=v.contact_model,
+        friction=float(v.friction),
+        torsional_friction=float(v.torsional_friction),
+        nodes_reaching=v.nodes_reaching,
+        nodes_manipulation=v.nodes_manipulation,
+        duration_bounds=tuple(v.duration_bounds),
+        duration_initial=float(v.duration_initial),
+        object=dict(raw["object"]),
+        contacts=contacts,
+        start=dict(v.start),
         task=dict(raw.get("task", {})),
-        torque_bounds=dict(_require(raw, "torque_bounds", source)),
-        max_step_rotation=float(raw.get("max_step_rotation", MAX_STEP_ROTATION)),
-        max_step_acceleration=float(raw.get("max_step_acceleration", MAX_STEP_ACCELERATION)),
-        max_step_jerk=float(raw.get("max_step_jerk", MAX_STEP_JERK)),
-        support_steps=int(raw.get("support_steps", SUPPORT_STEPS)),
-        landing_step=float(raw.get("landing_step", LANDING_STEP)),
-        landing_steps=int(raw.get("landing_steps", 3)),
-        edge_margin=float(raw.get("edge_margin", EDGE_MARGIN)),
-        thesis_nodes=tuple(int(n) for n in raw["thesis_nodes"]) if "thesis_nodes" in raw else None,
+        torque_bounds=v.torque_bounds.model_dump(),
+        max_step_rotation=float(given("max_step_rotation", MAX_STEP_ROTATION)),
+        max_step_acceleration=float(given("max_step_acceleration", MAX_STEP_ACCELERATION)),
+        max_step_jerk=float(given("max_step_jerk", MAX_STEP_JERK)),
+        support_steps=support,
+        landing_step=float(given("landing_step", LANDING_STEP)),
+        landing_steps=landing,
+        edge_margin=float(given("edge_margin", EDGE_MARGIN)),
+        thesis_nodes=tuple(v.thesis_nodes) if v.thesis_nodes else None,
         source=source,
         raw=raw,
     )

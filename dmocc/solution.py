@@ -13,7 +13,9 @@ warm starts. A failed solve is saved the same way, with
 from __future__ import annotations
 
 import json
+import os
 import platform
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,8 +145,10 @@ class GraspSolution:
         arrays = {f"var/{k}": v for k, v in self.variables.items()}
         arrays.update({f"derived/{k}": v for k, v in self.derived.items()})
         arrays.update({f"multipliers/{k}": v for k, v in self.multipliers.items()})
-        np.savez_compressed(out / "arrays.npz", **arrays)
-        tmp.replace(out / "metadata.json")
+        with open(out / "arrays.npz.tmp", "wb") as f:
+            np.savez_compressed(f, **arrays)
+        (out / "arrays.npz.tmp").replace(out / "arrays.npz")
+        tmp.replace(out / "metadata.json")  # last: a directory with metadata.json is complete
         return out
 
     @classmethod
@@ -153,14 +157,46 @@ class GraspSolution:
         meta_file = path / "metadata.json"
         if not meta_file.is_file():
             raise FileNotFoundError(f"{path} is not a saved grasp solution (no metadata.json)")
-        meta = json.loads(meta_file.read_text())
-        with np.load(path / "arrays.npz") as data:
-            variables = {k[4:]: data[k] for k in data.files if k.startswith("var/")}
-            derived = {k[8:]: data[k] for k in data.files if k.startswith("derived/")}
-            multipliers = {k[12:]: data[k] for k in data.files if k.startswith("multipliers/")}
-        return cls(meta["scenario"], meta["scenario_digest"], meta["objective"], meta["success"], meta["status"],
-                   meta["solver"], meta["iterations"], meta["solve_time"], meta["objectives"], meta["violations"],
-                   variables, derived, meta.get("info", {}), multipliers)
+        try:
+            meta = json.loads(meta_file.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise SolutionFileError(f"{meta_file}: not a complete JSON file ({err})") from None
+        keys = ("scenario", "scenario_digest", "objective", "success", "status", "solver", "iterations",
+                "solve_time", "objectives", "violations")
+        missing = [k for k in keys if k not in meta]
+        if missing:
+            raise SolutionFileError(f"{meta_file}: not a grasp solution's metadata (no {', '.join(missing)})")
+        arrays = path / "arrays.npz"
+        try:
+            with np.load(arrays) as data:
+                variables = {k[4:]: data[k] for k in data.files if k.startswith("var/")}
+                derived = {k[8:]: data[k] for k in data.files if k.startswith("derived/")}
+                multipliers = {k[12:]: data[k] for k in data.files if k.startswith("multipliers/")}
+        except FileNotFoundError:
+            raise SolutionFileError(f"{arrays}: missing (the solution's arrays)") from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+            raise SolutionFileError(f"{arrays}: unreadable, perhaps cut short ({type(err).__name__}: {err})") from None
+        return cls(*(meta[k] for k in keys), variables, derived, meta.get("info", {}), multipliers)
+
+
+class SolutionFileError(ValueError):
+    """A solution directory whose files cannot be read (the message names the file)."""
+
+
+def writable_directory(directory: str | Path) -> Path:
+    """``directory``, created if needed, after checking that files can be written in it:
+    called before a solve, so that a bad ``--out`` fails at once and not after the work."""
+    out = Path(directory)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise PermissionError(f"--out {out}: cannot write there ({err.strerror or err})") from None
+    return out
 
 
 def _json_default(obj):

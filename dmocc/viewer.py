@@ -20,6 +20,8 @@ the object on SE(3)); the animation runs in slow motion, its factor in the label
 from __future__ import annotations
 
 import io
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -350,6 +352,10 @@ def view(motion, duration: float = 6.0, block: bool = True, echo=print):
     echo(f"{motion.title}: {counts['frames']} frames; open {web_url} (Ctrl-C to stop)")
     if not block:
         return proc, web_url
+    # SIGTERM (a closed terminal, `kill`, a CI timeout) stops the server as Ctrl-C does: the
+    # server runs in its own session, so it would outlive us otherwise
+    on_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if on_main else None
     try:
         while proc.poll() is None:
             time.sleep(0.5)
@@ -358,4 +364,10 @@ def view(motion, duration: float = 6.0, block: bool = True, echo=print):
     finally:
         proc.kill()
         proc.wait()
+        if on_main:
+            signal.signal(signal.SIGTERM, previous)
     return None
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt

@@ -1,5 +1,6 @@
 """Studies at scale: the same study on a Dask cluster and on the local pool, resuming a
-killed study, and the thumb Monte-Carlo through the same runner."""
+killed or interrupted study, a folder one run at a time, and the thumb Monte-Carlo through
+the same runner."""
 
 import csv
 import json
@@ -40,6 +41,9 @@ divisions = 6
 KINDS = {"grasp": (GRASP_STUDY, [f"{i:04d}-tip_pinch_hard-{o}" for i in range(2) for o in ("J0", "J1")]),
          "thumb": (THUMB_STUDY, [f"{i:04d}-base" for i in range(6)])}
 KIND_PARAMS = ["thumb", pytest.param("grasp", marks=pytest.mark.slow)]
+# thumb tasks of about 13 s (1 s at 6 divisions), so that a Ctrl-C finds them in flight
+THUMB_LONG = THUMB_STUDY.replace("divisions = 6", "divisions = 10").replace("[78.0, 83.0, 88.0]", "[78.0, 88.0]")
+INTERRUPTED = {"grasp": KINDS["grasp"], "thumb": (THUMB_LONG, [f"{i:04d}-base" for i in range(4)])}
 
 
 def _catalogue(path):
@@ -115,6 +119,68 @@ def test_dask_cluster_and_local_pool_give_the_same_catalogue(resumed, tmp_path):
         assert "alpha-shape volume, maximum" in summary
 
 
+@pytest.fixture(scope="module", params=KIND_PARAMS)
+def interrupted(request, tmp_path_factory):
+    """Run the study on two workers in its own process group, try a second run on the same
+    folder while tasks are in flight, send the group SIGINT (a Ctrl-C at the terminal), then
+    run the same command again."""
+    text, tasks = INTERRUPTED[request.param]
+    study_file = tmp_path_factory.mktemp("study") / "study.toml"
+    study_file.write_text(text)
+    out = tmp_path_factory.mktemp("interrupted")
+    cmd = [sys.executable, "-m", "dmocc.cli", "run-study", str(study_file), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "study.json").exists():  # the run holds the folder
+        time.sleep(0.05)
+    time.sleep(3.0)  # its workers are into their first tasks (13 s each, or OCP solves)
+    t0 = time.time()
+    second = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    second_time = time.time() - t0
+    t0 = time.time()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    stop_time = time.time() - t0
+    after = {p.name: (p / "task.json").is_file() for p in (out / "tasks").iterdir()}
+    resumed_run = subprocess.run(cmd, capture_output=True, text=True)
+    assert resumed_run.returncode == 0, resumed_run.stderr
+    return dict(kind=request.param, study=study_file, out=out, second=second, second_time=second_time,
+                total=len(tasks),
+                code=proc.returncode, stderr=stderr, stop_time=stop_time, after=after)
+
+
+def test_ctrl_c_stops_a_study_within_seconds_and_leaves_no_partial_task(interrupted):
+    r = interrupted
+    assert len(r["after"]) < r["total"], "the study was interrupted before its end"
+    assert r["code"] == 130 and r["stop_time"] < 10, (r["code"], r["stop_time"])
+    assert "Traceback" not in r["stderr"] and "the same command resumes the study" in r["stderr"]
+    assert all(r["after"].values()), r["after"]  # every task folder left behind is complete
+
+
+def test_a_second_run_on_the_same_folder_exits_at_once(interrupted):
+    r = interrupted
+    assert r["second"].returncode == 2 and r["second_time"] < 30
+    assert f"study folder {r['out']} is in use by process" in r["second"].stderr
+
+
+def test_a_resumed_interrupted_study_equals_an_uninterrupted_one(interrupted, request, tmp_path):
+    kind = interrupted["kind"]
+    if kind == "grasp":  # the same study, killed and resumed: every task ran once, uninterrupted
+        reference = request.getfixturevalue("resumed")[2]
+    else:
+        run_study(interrupted["study"], tmp_path, workers=2, echo=lambda s: None)
+        reference = tmp_path
+    again, ref = _catalogue(interrupted["out"]), _catalogue(reference)
+    assert sorted(again) == sorted(ref) == sorted(INTERRUPTED[kind][1])
+    keys = ("J1", "J2", "J3", "J4", "T_k", "T_m") if kind == "grasp" else ("volume_max_cm3", "volume_grasp_cm3")
+    for task, row in ref.items():
+        assert again[task]["success"] == row["success"] == "True"
+        if kind == "grasp":  # the interrupted J0 was not saved as failed, so its J1 started warm again
+            assert again[task]["warm_start"] == row["warm_start"]
+        for key in keys:
+            assert float(again[task][key]) == pytest.approx(float(row[key]), rel=1e-6, abs=1e-10), (task, key)
+
+
 def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(tmp_path):
     a, b = load_study(STUDY_DIR / "thumb_monte_carlo.toml"), load_study(STUDY_DIR / "thumb_monte_carlo.toml")
     assert [c.params for c in a.cases] == [c.params for c in b.cases] and len(a.cases) == 24
@@ -138,10 +204,10 @@ def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(t
 def test_bad_study_files_are_refused(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('kind = "grasp"\nobjectives = ["J9"]\n')
-    with pytest.raises(ValueError, match="unknown objectives"):
+    with pytest.raises(ValueError, match=r"objectives\[0\] = 'J9': must be 'J0'"):
         load_study(bad)
     bad.write_text('kind = "fly"\n')
-    with pytest.raises(ValueError, match="kind must be one of"):
+    with pytest.raises(ValueError, match=r"kind = 'fly': must be 'grasp' or 'thumb_workspace'"):
         load_study(bad)
     bad.write_text('kind = "grasp"\n[random]\nn = 2\nfriction = [0.9, 0.1]\n')
     with pytest.raises(ValueError, match=r"random.friction must be \[low, high\]"):

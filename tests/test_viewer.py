@@ -142,6 +142,36 @@ def test_live_viewer_draws_and_listens_on_loopback_only(solution_dir, browser):
         proc.wait()
 
 
+def _listening(port: int) -> bool:
+    rows = [line.split() for line in open("/proc/net/tcp").read().splitlines()[1:]]
+    return any(row[3] == "0A" and int(row[1].split(":")[1], 16) == port for row in rows)
+
+
+def test_dmocc_view_stops_its_server_on_sigterm(solution_dir):
+    """``dmocc view`` killed with SIGTERM (not only Ctrl-C) takes its meshcat server with it."""
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "dmocc", "view", str(solution_dir)], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    try:
+        line = ""
+        while "open http" not in line:
+            line = proc.stdout.readline()
+            assert line, "dmocc view ended before serving"
+        port = int(line.split("open http://127.0.0.1:")[1].split("/")[0])
+        assert _listening(port)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+        deadline = time.time() + 5
+        while _listening(port) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not _listening(port)
+    finally:
+        proc.kill()
+
+
 def test_any_urdf_and_trajectory_can_be_exported(tmp_path, models):
     """A simulate()-style trajectory of the Allegro hand (URDF meshes) and of the full hand."""
     for name in ("allegro", "full_hand"):

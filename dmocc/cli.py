@@ -151,11 +151,29 @@ def _study(args: argparse.Namespace) -> int:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     failed = [j for j, s in tables["status"].items() if not s["success"]]
-    print((Path(args.out) / "study.md").read_text())
+    print(_study_summary(Path(args.out), tables))
     if failed:
         print(f"dmocc: objectives {failed} failed to solve", file=sys.stderr)
         return 1
     return 0
+
+
+def _study_summary(out: Path, tables: dict) -> str:
+    """A few lines at the end of a study: each objective's outcome and audit verdict, where
+    the results are and how to look at them (the whole report is in study.md)."""
+    lines = [f"{tables['scenario']}: {len(tables['status'])} objectives solved in {tables['total_time']:.0f} s"]
+    for j, s in tables["status"].items():
+        try:
+            audit = json.loads((out / j / "metadata.json").read_text())["info"]["audit"]
+            verdict = "audit passes" if audit["passed"] else f"audit fails: {', '.join(audit['failed'])}"
+        except (OSError, KeyError, ValueError):
+            verdict = "no audit"
+        lines.append(f"  {j}: {'success' if s['success'] else 'FAILED'}, {s['iterations']} iterations, "
+                     f"{s['solve_time']:.1f} s; {verdict}")
+    lines += [f"report (tables, audit, comparison with the thesis): {out / 'study.md'}; CSV tables and figures "
+              f"(PNG, SVG) beside it",
+              f"look at a motion: dmocc view {out / 'J2'}   (or dmocc export-html {out / 'J2'} -o grasp.html)"]
+    return "\n".join(lines)
 
 
 def _audit(args: argparse.Namespace) -> int:

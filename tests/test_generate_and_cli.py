@@ -67,3 +67,24 @@ def test_cli_help_explains_itself(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "check-hand" in out and "generate-urdf" in out
+
+
+def test_a_study_ends_with_a_short_summary_not_the_report(tmp_path):
+    """What ``dmocc study`` prints at the end: one line per objective with its audit verdict,
+    where the report is, and how to view a motion (issue 27)."""
+    import json
+
+    from dmocc.cli import _study_summary
+
+    (tmp_path / "J0").mkdir()
+    (tmp_path / "J0" / "metadata.json").write_text(json.dumps({"info": {"audit": {"passed": False,
+                                                                                   "failed": ["replay"]}}}))
+    tables = {"scenario": "tip_pinch_hard", "total_time": 12.3,
+              "status": {"J0": {"success": True, "iterations": 69, "solve_time": 16.0},
+                         "J1": {"success": False, "iterations": 600, "solve_time": 90.0}}}
+    text = _study_summary(tmp_path, tables)
+    lines = text.splitlines()
+    assert len(lines) == 5
+    assert lines[1] == "  J0: success, 69 iterations, 16.0 s; audit fails: replay"
+    assert lines[2] == "  J1: FAILED, 600 iterations, 90.0 s; no audit"
+    assert str(tmp_path / "study.md") in text and f"dmocc view {tmp_path / 'J2'}" in text

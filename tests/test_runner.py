@@ -163,14 +163,10 @@ def test_a_second_run_on_the_same_folder_exits_at_once(interrupted):
     assert f"study folder {r['out']} is in use by process" in r["second"].stderr
 
 
-def test_a_resumed_interrupted_study_equals_an_uninterrupted_one(interrupted, request, tmp_path):
+def test_a_resumed_interrupted_study_equals_an_uninterrupted_one(interrupted, tmp_path):
     kind = interrupted["kind"]
-    if kind == "grasp":  # the same study, killed and resumed: every task ran once, uninterrupted
-        reference = request.getfixturevalue("resumed")[2]
-    else:
-        run_study(interrupted["study"], tmp_path, workers=2, echo=lambda s: None)
-        reference = tmp_path
-    again, ref = _catalogue(interrupted["out"]), _catalogue(reference)
+    run_study(interrupted["study"], tmp_path, workers=2, echo=lambda s: None)  # uninterrupted
+    again, ref = _catalogue(interrupted["out"]), _catalogue(tmp_path)
     assert sorted(again) == sorted(ref) == sorted(INTERRUPTED[kind][1])
     keys = ("J1", "J2", "J3", "J4", "T_k", "T_m") if kind == "grasp" else ("volume_max_cm3", "volume_grasp_cm3")
     for task, row in ref.items():

@@ -415,7 +415,6 @@ class MathematicalProgram:
         ubg = np.concatenate(self._ubg) if self._ubg else np.zeros(0)
         viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
         viol[~np.isfinite(g)] = np.inf
-        lbx, ubx = self._vec(self._vars, "lb"), self._vec(self._vars, "ub")
         groups: dict[str, Violation] = {}
         for c in self._constraints:
             v = viol[c.offset:c.offset + c.size]

@@ -224,7 +224,7 @@ def step_rotations(q_obj: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np
 def derive(problem, values: dict) -> dict[str, np.ndarray]:
     """Time grid, director configurations, object trajectory, contact forces and the
     rotations per time step (:func:`step_rotations`)."""
-    nk, nm, N = problem.nk, problem.nm, problem.N
+    nk, nm = problem.nk, problem.nm
     tk, tm = values["T"]
     t = np.concatenate([np.linspace(0, tk, nk + 1), tk + np.linspace(0, tm, nm + 1)[1:]])
     theta = values["theta"]

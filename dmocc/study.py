@@ -15,8 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from dmocc.grasp import OBJECTIVE_NAMES, OBJECTIVES
 from dmocc.scenario import Scenario, load
 from dmocc.audit import audit, audit_table

@@ -176,7 +176,7 @@ def test_any_urdf_and_trajectory_can_be_exported(tmp_path, models):
     """A simulate()-style trajectory of the Allegro hand (URDF meshes) and of the full hand."""
     for name in ("allegro", "full_hand"):
         model = models(name)
-        lo, hi = model.pin_model.lowerPositionLimit, model.pin_model.upperPositionLimit
+        hi = model.pin_model.upperPositionLimit
         q0 = model.theta_ref
         if name == "allegro":
             thetas = [q0 + s * 0.6 * (hi - q0) for s in np.linspace(0, 1, 10)]

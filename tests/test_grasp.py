@@ -169,17 +169,18 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     again = problem.solve("J0", initial_guess=back)
     # J0 with the smoothing term is a true minimum: the restart from the polished point takes a
     # few iterations and ends where it started: the same smoothed cost to IPOPT's tolerance
-    # (1.3e-5 relative measured; another local optimum differs by percents)
+    # (within 1e-5 relative; another local optimum differs by percents)
     assert again.success and again.iterations <= 10 and "(from its multipliers)" in again.status
     weights = sol0.multipliers["smoothing"]  # the two smoothing terms' weights (torques, contact forces)
     rate = [float(weights @ np.ravel(problem.smoothing_function(problem.program.pack(s.variables))))
             for s in (sol0, again)]
-    assert rate[1] == pytest.approx(rate[0], rel=1e-4)
-    # measured: torques, forces and the object within 1.7e-5 (N m, N, m); the joint angles within
-    # 2.0e-3 rad: the light distal phalanges' angles barely change the smoothed cost (a step of
-    # 2e-3 rad at node 1 moves their torques by 7e-6 N m), so IPOPT's one step slides along them
+    assert rate[1] == pytest.approx(rate[0], rel=1e-5)
+    # measured: torques, forces and the object within 2.1e-6 (N m, N, m); the joint angles within
+    # 1.8e-4 rad: the light distal phalanges' angles barely change the smoothed cost (with the
+    # smoothing at 1e-2, a step of 2e-3 rad at node 1 moved their torques by 7e-6 N m), so
+    # IPOPT's one step slides along them
     for name, value in sol0.variables.items():
-        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-2 if name == "theta" else 1e-4)
+        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-3 if name == "theta" else 1e-5)
     capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only
     assert "(from its multipliers)" in capped.status and "retried" not in capped.status
     back.multipliers = {}

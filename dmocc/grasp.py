@@ -175,10 +175,7 @@ class GraspProblem:
         self.nk, self.nm = sc.nodes_reaching, sc.nodes_manipulation
         self.N = self.nk + self.nm
         self.nc = len(sc.contacts)
-        self.support = sc.support_steps
-        if not 1 <= self.support <= self.nm - 2:
-            raise ValueError(f"scenario {sc.source or sc.name}: support_steps must be 1 to nodes_manipulation - 2 "
-                             f"({self.nm - 2}), not {self.support}")
+        self.support = sc.support_steps  # 1 to nodes_manipulation - 2 (checked by dmocc.scenario)
         self.rows = 3 if sc.contact_model == "hard" else 4
         self.n_lam = self.rows * self.nc
         for c in sc.contacts:

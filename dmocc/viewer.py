@@ -34,13 +34,14 @@ from hand_models.model import HandModel
 from hand_models.rotations import exp_so3, log_so3
 
 SKIN = [0.93, 0.78, 0.67, 1.0]
-# Named camera views: a direction from the orbit centre (the object) in the hand's world frame
+# Named camera views: a direction from the orbit centre (the middle of the grasp) in the hand's world frame
 # (x distal, y radial, z dorsal) and what the view frames ("grasp": the contact digits and the
 # object; "arm": every body). The default is the first.
-VIEWS = {"grasp": ((1.0, -0.8, 0.3), "grasp"), "thumb side": ((0.25, 1.0, 0.45), "grasp"),
+VIEWS = {"grasp": ((1.0, -0.5, 0.5), "grasp"), "thumb side": ((0.25, 1.0, 0.45), "grasp"),
          "palm side": ((0.35, -0.25, -1.0), "grasp"), "whole arm": ((1.0, -1.0, 0.57), "arm")}
-_MARGIN = {"grasp": 1.8, "arm": 1.0}  # the camera this much further than the framed sphere needs
+_MARGIN = {"grasp": 1.05, "arm": 1.05}  # the camera this much further than what it frames needs
 _FOV = np.radians(75.0)  # meshcat's default vertical field of view
+_ASPECT = 4 / 3  # the narrowest window the views are framed for (width / height)
 ARROW_LENGTH = 0.03  # m, the largest contact force of a motion
 CONE_HEIGHT = 0.012  # m
 
@@ -211,41 +212,98 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _body_origins(motion: Motion, names: list[str] | None = None) -> np.ndarray:
-    """World positions of the bodies (all, or those of ``names``) at every node."""
+def _framed_links(motion: Motion) -> list[str] | None:
+    """The links the grasp views frame: every link of each digit that carries a contact
+    (the digits of the hand's description), or the contact links themselves for a hand
+    without a description; ``None`` (the whole hand) for a motion without contacts."""
+    if not motion.contact_bodies:
+        return None
+    from hand_models.description import load_description
+
+    try:
+        digits = load_description(motion.model).digits.values()
+    except (OSError, ValueError):
+        return list(motion.contact_bodies)
+    return [link for chain in digits if set(chain) & set(motion.contact_bodies) for link in chain] \
+        or list(motion.contact_bodies)
+
+
+def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def _extent_points(motion: Motion, links: list[str] | None) -> np.ndarray:
+    """World corners of the local bounding boxes of the hand's collision geometries (of
+    ``links``, or all) and of the object, at every node: what a view must hold."""
     model = motion.model
-    data = model.pin_model.createData()
-    bodies = [b for b in model.bodies if names is None or b.name in names or b.link in names]
+    geom = model.pin_geometry
+    data, gdata = model.pin_model.createData(), geom.createData()
+    chosen = [go for go in geom.geometryObjects
+              if links is None or model.pin_model.frames[go.parentFrame].name in links]
+    local = []
+    for go in chosen:
+        go.geometry.computeLocalAABB()
+        box = go.geometry.aabb_local
+        local.append(_box_corners(np.asarray(box.min_), np.asarray(box.max_)))
+    index = [geom.getGeometryId(go.name) for go in chosen]
     out = []
     for theta in motion.thetas:
-        pin.forwardKinematics(model.pin_model, data, theta)
-        out += [data.oMi[b.pin_joint].translation.copy() for b in bodies]
-    return np.array(out)
+        pin.updateGeometryPlacements(model.pin_model, data, geom, gdata, theta)
+        for i, corners in zip(index, local):
+            M = gdata.oMg[i]
+            out.append(corners @ M.rotation.T + M.translation)
+    if motion.obj is not None and motion.q_obj is not None:
+        o = motion.obj
+        half = (np.asarray(o.half_extents) if hasattr(o, "half_extents") else
+                np.array([o.radius, o.radius, o.half_length]) if hasattr(o, "half_length") else np.full(3, o.radius))
+        corners = _box_corners(-half, half)
+        out += [corners @ T[:3, :3].T + T[:3, 3] for T in map(_se3, motion.q_obj)]
+    return np.concatenate(out)
 
 
-def _grasp_radius(motion: Motion, centre: np.ndarray) -> float:
-    """Radius (m) of the sphere about ``centre`` that holds the contact digits at every node
-    and the object (a hand without contacts: half of the whole hand's)."""
-    if motion.contact_bodies:
-        r = float(np.max(np.linalg.norm(_body_origins(motion, motion.contact_bodies) - centre, axis=1)))
-        return r + 0.02
-    return 0.5 * _arm_radius(motion, centre)
+def _screen_axes(direction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(back, right, up) of a camera at ``direction`` from its target, world z up."""
+    back = _unit(direction)
+    right = np.cross([0.0, 0.0, 1.0], back)
+    right = _unit(right) if np.linalg.norm(right) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    return back, right, np.cross(back, right)
 
 
-def _arm_radius(motion: Motion, centre: np.ndarray) -> float:
-    return float(np.max(np.linalg.norm(_body_origins(motion) - centre, axis=1))) + 0.05
+def _fit(points: np.ndarray, direction) -> tuple[float, np.ndarray]:
+    """The camera distance along ``direction`` and the shift of its target across the line of
+    sight (world, m) at which ``points`` (relative to the unshifted target) just fill the field
+    of view of a window of aspect ``_ASPECT`` or wider. Per screen axis with half-angle
+    tangent T, a point at depth offset b and screen coordinate x needs a distance of at
+    least b + |x - c| / T; the target shift c and the distance are the minimax of that."""
+    back, right, up = _screen_axes(direction)
+    depth = points @ back
+    distance, shift = 0.0, np.zeros(3)
+    for axis, tan in ((right, _ASPECT * np.tan(_FOV / 2)), (up, np.tan(_FOV / 2))):
+        x = points @ axis
+        upper, lower = np.max(depth + x / tan), np.max(depth - x / tan)
+        distance = max(distance, 0.5 * (upper + lower))
+        shift += 0.5 * tan * (upper - lower) * axis
+    return float(distance), shift
 
 
-def camera_views(motion: Motion, centre: np.ndarray) -> dict[str, list[float]]:
-    """The camera position of each of ``VIEWS`` relative to the orbit centre, in meshcat's
-    camera coordinates (three.js, y up: the world's (x, y, z) is (x, z, -y)), at the distance
-    where the framed sphere fills the field of view."""
-    radii = {"grasp": _grasp_radius(motion, centre), "arm": _arm_radius(motion, centre)}
+def camera_views(motion: Motion) -> tuple[np.ndarray, dict[str, list[float]]]:
+    """The orbit centre (world, m) and the camera position of each of ``VIEWS`` relative to
+    it, in meshcat's camera coordinates (three.js, y up: the world's (x, y, z) is
+    (x, z, -y)). The default view frames what it frames over the whole motion as tightly
+    as its margin allows, with the centre placed for that; the others keep the centre."""
+    grasp = _extent_points(motion, _framed_links(motion))
+    middle = 0.5 * (grasp.min(axis=0) + grasp.max(axis=0))
+    first = next(iter(VIEWS))
+    centre = middle + _fit(grasp - middle, VIEWS[first][0])[1]
+    framed = {"grasp": grasp - centre, "arm": _extent_points(motion, None) - centre}
     out = {}
     for name, (direction, frames) in VIEWS.items():
-        x, y, z = _unit(direction) * _MARGIN[frames] * radii[frames] / np.sin(_FOV / 2)
+        points = framed[frames]
+        distance = _fit(points, direction)[0] if name == first else \
+            _fit(np.concatenate([points, -points]), direction)[0]  # symmetric about the centre: no shift
+        x, y, z = _unit(direction) * _MARGIN[frames] * distance
         out[name] = [float(x), float(z), float(-y)]
-    return out
+    return centre, out
 
 
 def build_scene(vis, motion: Motion, duration: float = 6.0, fps: int = 30) -> dict:
@@ -261,17 +319,12 @@ def build_scene(vis, motion: Motion, duration: float = 6.0, fps: int = 30) -> di
     n_frames = max(2, int(round(duration * fps))) if len(motion.times) > 1 else 1
     ft, k = _frames(motion, n_frames)
     thetas = _interp_theta(model, motion, ft, k)
-    # centre the scene on the object (or the hand) so that meshcat's orbit target is on it
-    if motion.q_obj is not None:
-        centre = motion.q_obj[0, :3].copy()
-    else:
-        data = model.pin_model.createData()
-        pin.forwardKinematics(model.pin_model, data, motion.thetas[0])
-        centre = np.mean([data.oMi[b.pin_joint].translation for b in model.bodies], axis=0)
+    # the scene is centred on the grasp so that meshcat's orbit target is on it
+    centre, views = camera_views(motion)
     root = vis["dmocc"]
     root.delete()
     vis["/Grid"].set_property("visible", False)
-    views = camera_views(motion, centre)
+    vis["/Axes"].set_property("visible", False)
     vis["/Cameras/default/rotated/<object>"].set_property("position", views[next(iter(VIEWS))])
     root.set_transform(_tf(p=-centre))
     viz = MeshcatVisualizer(model.pin_model, None, geom)
@@ -314,11 +367,10 @@ def build_scene(vis, motion: Motion, duration: float = 6.0, fps: int = 30) -> di
         counts["contacts"] = nc
     # labels: one textured plate per node, shown while the animation is nearest to it, facing
     # the default view above the grasp
-    toward = _unit(VIEWS[next(iter(VIEWS))][0])
-    across = _unit(np.cross([0.0, 0.0, 1.0], toward))
-    radius = _grasp_radius(motion, centre)
-    width = 1.8 * radius
-    label = _tf(R=np.column_stack([across, toward, np.cross(across, toward)]), p=centre + [0.0, 0.0, 0.9 * radius])
+    toward, across, up = _screen_axes(VIEWS[next(iter(VIEWS))][0])
+    half_view = np.linalg.norm(views[next(iter(VIEWS))]) * np.tan(_FOV / 2)  # half the height seen at the centre
+    width = 0.8 * half_view
+    label = _tf(R=np.column_stack([across, toward, np.cross(across, toward)]), p=centre + 0.7 * half_view * up)
     slow = (duration / (motion.times[-1] - motion.times[0])) if len(motion.times) > 1 else 1.0
     nearest = np.array([int(np.argmin(np.abs(motion.times - f))) for f in ft])
     for i, (phase, t) in enumerate(zip(motion.phases, motion.times)):

@@ -153,6 +153,41 @@ def test_exported_html_opens_on_the_grasp_with_named_views(html, browser):
 
 
 @browser_needed
+def test_first_frame_shows_object_and_contact_digits_on_a_tenth_of_the_canvas(solution_dir, html, browser):
+    """Issue 27: at the first frame of the tip pinch the object and both contact digits (every
+    link of the index and the thumb, from the hand's description) cover >= 10 % of the
+    800 x 600 canvas. Measured from the screenshot with every other drawing hidden."""
+    from dmocc.solution import GraspSolution
+    from hand_models import load_hand
+    from hand_models.description import load_description
+
+    sol = GraspSolution.load(solution_dir)
+    digits = load_description(load_hand(sol.info["hand"])).digits
+    keep = [link for chain in digits.values() if set(chain) & set(sol.info["contacts"]) for link in chain]
+    assert {"index_distal", "thumb_distal", "index_proximal", "thumb_metacarpal"} <= set(keep)
+    path, _ = html
+    page, errors, _ = _open(browser, path.as_uri(), offline=True)
+    _rendered(page)
+    _seek(page, 0.0)
+    hidden = page.evaluate("""(keep) => {
+        const root = viewer.scene_tree.find(['meshcat', 'dmocc']);
+        let hidden = 0;
+        for (const name of ['contacts', 'labels']) { root.children[name].set_property('visible', false); hidden++; }
+        for (const [name, node] of Object.entries(root.children['hand'].children['visuals'].children))
+            if (!keep.some(link => name.startsWith(link + '_'))) { node.set_property('visible', false); hidden++; }
+        viewer.set_dirty();
+        return hidden; }""", keep)
+    assert hidden == 2 + 2  # contacts, labels; forearm and palm
+    page.wait_for_timeout(400)
+    png = page.screenshot()
+    covered = _foreground(png, top=0)
+    print(f"object and contact digits cover {covered:.1%} of the first frame")
+    assert covered >= 0.10, covered
+    assert not errors, errors
+    page.close()
+
+
+@browser_needed
 def test_live_viewer_draws_and_listens_on_loopback_only(solution_dir, browser):
     proc, url = view(solution_dir, block=False, echo=lambda s: None)
     try:

@@ -367,7 +367,9 @@ def _synergies(args: argparse.Namespace) -> int:
         return 2
     run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html,
               reference=not args.no_reference, hybrid=not args.no_hybrid, start=args.start, radius=args.radius)
-    print((Path(args.out) / "sweep.md").read_text())
+    out = Path(args.out)
+    print(f"wrote {out / 'sweep.md'} (the tables), sweep.csv and sweep.json"
+          + ("" if args.no_html else "; the closing motions: " + ", ".join(str(p) for p in sorted(out.glob("*.html")))))
     return 0
 
 

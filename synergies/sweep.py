@@ -80,6 +80,9 @@ def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15,
     problem = ClosureProblem(spec, nodes, start=start)
     t0 = time.perf_counter()
     rows, results = [], {}
+    n_z_values = list(n_z_values)
+    total = 2 * (int(reference) + len(n_z_values))
+    total += (int(2 not in n_z_values) + 1) if hybrid else 0
 
     def record(r: ClosureResult, label: str) -> None:
         pen = min(penetration(problem, r).values())
@@ -89,9 +92,10 @@ def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15,
                      "iterations": r.iterations, "solve_time": r.solve_time, "max_violation": r.max_violation,
                      "min_digit_distance": pen})
         results[label] = r
-        progress(f"{grasp} {label}: {'closed' if r.closed else 'not closed'} ({r.status}), J1 {r.J1:.2e}, "
-                 f"J2 {r.J2:.2e}, "
-                 f"closest digit {pen * 1e3:+.2f} mm ({r.solve_time:.1f} s; {time.perf_counter() - t0:.0f} s)")
+        elapsed = time.perf_counter() - t0
+        progress(f"[{len(rows)}/{total}] {grasp} {label}: {'closed' if r.closed else 'not closed'} ({r.status}), "
+                 f"J1 {r.J1:.2e}, J2 {r.J2:.2e}, closest digit {pen * 1e3:+.2f} mm ({r.solve_time:.1f} s; "
+                 f"{elapsed:.0f} s so far, ETA {elapsed * (total - len(rows)) / len(rows):.0f} s)")
 
     for objective in ("J1+J2", "J1"):
         if reference:

@@ -130,11 +130,16 @@ def test_hybrid_kinematics_close_where_two_synergies_do_not(grasp):
     assert hybrid.info["violations"].get("gap at the end of the synergy phase", 0.0) < 1e-6
 
 
-def test_synergies_command_writes_the_tables(tmp_path):
+def test_synergies_command_writes_the_tables_and_reports_each_solve(tmp_path, capsys):
     from dmocc.cli import main
 
-    assert main(["synergies", "tripod", "--out", str(tmp_path), "--nodes", "4", "--n-z", "15", "--no-html",
+    assert main(["synergies", "tripod", "--out", str(tmp_path), "--nodes", "4", "--n-z", "15,3", "--no-html",
                  "--no-reference", "--no-hybrid"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    solves = [line for line in out if line.startswith("[")]  # a counted line with elapsed time and ETA per solve
+    assert [line.split()[0] for line in solves] == ["[1/4]", "[2/4]", "[3/4]", "[4/4]"]
+    assert all("so far, ETA" in line for line in solves) and solves[-1].endswith("ETA 0 s)")
+    assert out[-1].startswith("wrote ") and "| 15 |" not in "\n".join(out)  # a summary, not the tables
     md = (tmp_path / "sweep.md").read_text()
     assert "| 15 |" in md and "table 6.3" in md
     assert "J1 + J2 closes (J1 < 1e-10 m^2) with n_z in [15] (thesis: [4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15])" in md

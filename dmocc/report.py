@@ -1,7 +1,8 @@
 """A study (or one solution) as one self-contained HTML page.
 
 ``write_report(directory, path)`` gathers what ``dmocc study`` (or ``dmocc solve``) wrote:
-the objective, duration and quality tables, the physical audit of every solution (run
+the objective, duration and quality tables (from each solution's ``metadata.json``, so any
+folder of solutions has them), the physical audit of every solution (run
 first where a solution was saved without it), the
 figures (made first with :func:`dmocc.plots.plot_directory` if missing) and, per
 solution, the meshcat animation of :func:`dmocc.viewer.export_html`, embedded in the page
@@ -13,7 +14,6 @@ section and each objective.
 from __future__ import annotations
 
 import base64
-import csv
 import html
 import json
 import time
@@ -42,21 +42,34 @@ def _solutions(directory: Path) -> dict[str, Path]:
     return {p.name: p for p in sorted(directory.iterdir()) if p.is_dir() and (p / "metadata.json").is_file()}
 
 
-def _csv_table(path: Path) -> str:
-    if not path.is_file():
-        return ""
-    with open(path) as f:
-        rows = list(csv.reader(f))
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_number(c))}</td>" for c in row) + "</tr>" for row in rows[1:])
-    return f"<table><tr>{head}</tr>{body}</table>"
+def _table(head: list[str], rows: list[list]) -> str:
+    cells = "".join(f"<th>{html.escape(c)}</th>" for c in head)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(_number(c))}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><tr>{cells}</tr>{body}</table>"
 
 
-def _number(text: str) -> str:
+def _study_tables(metas: dict) -> list[tuple[str, str]]:
+    """The study tables of ``dmocc study`` (objective cross table, phase durations, grasp
+    quality), from the solutions' metadata: (caption, HTML table)."""
+    from dmocc.study import QUALITY_ROWS
+
+    head = [""] + list(metas)
+    quality = [[q] + [m["info"].get("quality", {}).get(q) for m in metas.values()] for q in QUALITY_ROWS]
+    return [("Objective values of each solution (rows: objective J_i; columns: solution X_j; thesis tables 5.2/5.5)",
+             _table(head, [[i] + [m["objectives"].get(i) for m in metas.values()] for i in ("J1", "J2", "J3", "J4")])),
+            ("Phase durations (s)", _table(head, [[name] + [m["durations"][k] for m in metas.values()]
+                                                  for k, name in enumerate(("T_k reaching", "T_m manipulation"))])),
+            ("Grasp quality at the closure node", _table(head, quality) if any(
+                any(v is not None for v in row[1:]) for row in quality) else "")]
+
+
+def _number(value) -> str:
+    if value is None:
+        return "-"
     try:
-        return f"{float(text):.4g}"
+        return f"{float(value):.4g}"
     except ValueError:
-        return text
+        return str(value)
 
 
 def _image(path: Path, alt: str) -> str:
@@ -123,9 +136,7 @@ def write_report(directory: str | Path, path: str | Path, animations: bool = Tru
         parts.append(f"<tr><td>{html.escape(o)}</td><td>{html.escape(m['status'])}</td><td>{m['iterations']}</td>"
                      f"<td>{m['solve_time']:.1f}</td><td>{m['durations'][0]:.3f}</td><td>{m['durations'][1]:.3f}</td></tr>")
     parts.append("</table>")
-    for name, caption in (("objectives", "Objective values of each solution (rows: objective; columns: solution)"),
-                          ("durations", "Phase durations (s)"), ("quality", "Grasp quality at the closure node")):
-        table = _csv_table(directory / f"{name}.csv")
+    for caption, table in _study_tables(metas):
         if table:
             parts += [f"<h3>{caption}</h3>", table]
     parts += ["</section>", '<section id="audit"><h2>Physical audit</h2>', _audit_table(metas), "</section>",

@@ -283,15 +283,24 @@ def test_plot_draws_the_joints_asked_for(solution_dir, capsys):
 
 @browser_needed
 def test_the_report_is_one_offline_page_with_tables_figures_and_animation(solution_dir, browser, tmp_path):
-    """dmocc report: one file; opened from disk with every request outside it refused, it shows
-    the summary, the audit and the figures, and its embedded animation draws and seeks."""
-    from dmocc.cli import main
+    """dmocc report on a study of two solutions: one file; opened from disk with every request
+    outside it refused, it has a section per part and per solution, each drawn (a non-empty
+    screenshot), every table filled and every figure of the study decoded, and each
+    solution's embedded animation draws and seeks (start and end differ); no JavaScript error."""
+    import shutil
 
+    from dmocc.cli import main
+    from dmocc.report import FIGURES
+
+    study = tmp_path / "study"
+    for name in ("J0", "J1"):
+        shutil.copytree(solution_dir, study / name, ignore=shutil.ignore_patterns("*.png", "*.svg"))
     path = tmp_path / "report.html"
-    assert main(["report", str(solution_dir), "-o", str(path)]) == 0
+    assert main(["report", str(study), "-o", str(path)]) == 0
     page = browser.new_page()
     errors, outside = [], []
     page.on("pageerror", lambda e: errors.append(str(e)))
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
 
     def route(r):
         if r.request.url.startswith(("file:", "data:", "about:")):
@@ -302,17 +311,36 @@ def test_the_report_is_one_offline_page_with_tables_figures_and_animation(soluti
 
     page.route("**/*", route)
     page.goto(path.as_uri())
-    for section in ("summary", "audit", "figures", "J0"):
+    sections = ("summary", "audit", "figures", "J0", "J1")
+    assert page.locator("nav a").all_inner_texts() == ["summary", "audit", "figures", "J0", "J1"]
+    for section in sections:
         assert page.locator(f"#{section}").count() == 1, section
-    assert page.locator("#summary table").count() >= 1 and page.locator("#audit table td").count() > 10
-    assert page.locator("#figures img").count() >= 3
-    page.locator("#J0 iframe").scroll_into_view_if_needed()
-    frame = next(f for f in page.frames if f != page.main_frame)
-    frame.wait_for_function("() => typeof viewer !== 'undefined' && viewer.animator && viewer.animator.duration > 0",
-                            timeout=30000)
-    frame.evaluate("() => { viewer.animator.pause(); viewer.animator.seek(viewer.animator.duration / 2); }")
-    page.wait_for_timeout(500)
-    assert _foreground(page.locator("#J0 iframe").screenshot()) > 0.01
+    assert page.locator("#summary table").count() >= 3  # solutions, objectives, durations (and quality)
+    for table in page.locator("table").all():
+        assert table.locator("td").count() > 0
+    assert page.locator("#audit table td").count() > 10
+    drawn = [name for name, _ in FIGURES if (study / f"{name}.png").is_file()]
+    assert len(drawn) >= 3 and page.locator("#figures img").count() == len(drawn)
+    decoded = page.evaluate("() => Array.from(document.images).map(i => i.complete && i.naturalWidth > 0)")
+    assert decoded and all(decoded), decoded
+    for o in ("J0", "J1"):
+        page.locator(f"#{o} iframe").scroll_into_view_if_needed()
+        frame = page.locator(f"#{o} iframe").element_handle().content_frame()
+        frame.wait_for_function("() => typeof viewer !== 'undefined' && viewer.animator && viewer.animator.duration > 0",
+                                timeout=30000)
+        shots = []
+        for fraction in (0.0, 1.0):
+            frame.evaluate(f"() => {{ viewer.animator.pause(); viewer.animator.seek(viewer.animator.duration * {fraction}); }}")
+            page.wait_for_timeout(500)
+            shots.append(page.locator(f"#{o} iframe").screenshot())
+        assert _foreground(shots[0]) > 0.01, o
+        from PIL import Image
+
+        start, end = (np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int) for png in shots)
+        assert (np.abs(start - end).sum(2) > 40).mean() > 0.005, f"{o}: the animation did not move"
+    for section in sections:
+        png = page.locator(f"#{section}").screenshot()
+        assert _foreground(png, top=0) > 0.005, f"section {section} looks empty"
     assert not errors and not outside, (errors, outside)
     page.close()
 

@@ -552,7 +552,48 @@ def summary(study: Study, rows: list[dict]) -> str:
             md.append(f"| {obj}: successes | {len(good)} of {len(sub)} | | | | | |")
             md.append(f"| {obj}: {value_key} | {_stats(r[value_key] for r in good)} |")
             md.append(f"| {obj}: solve time (s) | {_stats(r['solve_time'] for r in sub)} |")
+        md += _grasp_outcomes(study, rows)
     return "\n".join(md) + "\n"
+
+
+def _params_text(params: dict) -> str:
+    return ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in params.items())
+
+
+def _grasp_outcomes(study: Study, rows: list[dict]) -> list[str]:
+    """Success rates per base scenario and objective, the tasks that needed the retry
+    fallback (``GraspProblem.solve``), every failure with its status, and the slowest solves."""
+    planned = sum(len(case.task_ids(study.kind)) for case in study.cases)
+    objectives = sorted({r["objective"] for r in rows})
+    md = ["", "## Success rate per scenario", "",
+          f"{len(rows)} of {planned} tasks done" + ("." if len(rows) == planned else " (the rest not run yet)."), "",
+          "| scenario | " + " | ".join(objectives) + " |", "|---|" + "---|" * len(objectives)]
+    for base in dict.fromkeys(r["base"] for r in rows):
+        cells = []
+        for obj in objectives:
+            sub = [r for r in rows if r["base"] == base and r["objective"] == obj]
+            good = sum(r["success"] for r in sub)
+            cells.append(f"{good} of {len(sub)} ({100 * good / len(sub):.0f} %)" if sub else "-")
+        md.append(f"| {base} | " + " | ".join(cells) + " |")
+    total = [f"{sum(r['success'] for r in rows if r['objective'] == o)} of "
+             f"{sum(r['objective'] == o for r in rows)}" for o in objectives]
+    md.append("| all | " + " | ".join(total) + " |")
+    retried = [r for r in rows if "retried" in str(r["status"])]
+    md += ["", f"## Retry fallback: {len(retried)} tasks", "",
+           "A first IPOPT attempt that fails within 600 iterations is repeated from the same start with the "
+           "start's other settings (`GraspProblem.solve`); these tasks needed it:", ""]
+    md += [f"- `{r['task']}` ({_params_text(r['params'])}): {r['status']}, {r['iterations']} iterations, "
+           f"{r['wall_time']:.0f} s" for r in retried] or ["- none"]
+    failed = [r for r in rows if not r["success"]]
+    md += ["", f"## Failures: {len(failed)}", ""]
+    md += [f"- `{r['task']}` ({_params_text(r['params'])}): {r['status']} after {r['iterations']} iterations, "
+           f"max violation {r['max_violation']:.2g}" for r in failed] or ["- none"]
+    slowest = sorted(rows, key=lambda r: -r["wall_time"])[:5]
+    md += ["", "## Slowest solves", "", "| task | parameters | iterations | wall time (s) | status |",
+           "|---|---|---|---|---|"]
+    md += [f"| `{r['task']}` | {_params_text(r['params'])} | {r['iterations']} | {r['wall_time']:.0f} | {r['status']} |"
+           for r in slowest]
+    return md
 
 
 def _plot(study: Study, rows: list[dict], out: Path) -> None:

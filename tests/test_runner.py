@@ -112,6 +112,9 @@ def test_dask_cluster_and_local_pool_give_the_same_catalogue(resumed, tmp_path):
         assert sorted(float(r["param.friction"]) for r in pool.values()) == [0.7, 0.7, 0.9, 0.9]
         assert table.num_rows == 4 and "param.friction" in table.column_names and len(meta["cases"]) == 2
         assert "| J0: successes | 2 of 2 |" in summary and "| J1: solve time (s) |" in summary
+        base = next(iter(pool.values()))["base"]
+        assert "4 of 4 tasks done." in summary and f"| {base} | 2 of 2 (100 %) | 2 of 2 (100 %) |" in summary
+        assert "## Failures: 0" in summary and "## Slowest solves" in summary
     else:
         assert table.num_rows == 6 and "param.thumb_axes.ip_angle_to_pp" in table.column_names
         assert len(meta["cases"]) == 6
@@ -225,3 +228,31 @@ def test_progress_names_the_running_tasks(tmp_path, monkeypatch):
     assert "done 0/1" in beats[-1] and beats[-1].rstrip().endswith(" s)")
     assert "done 1/1" in lines[-1] and "running none" in lines[-1]
     assert not list((tmp_path / "out" / "running").glob("*"))
+
+
+def test_a_grasp_summary_gives_rates_per_scenario_and_lists_every_failure_and_retry(tmp_path):
+    """summary.md of a grasp study (issue 26): success rate per base scenario and objective,
+    the tasks that needed the retry fallback and every failure with its parameters and
+    status; a partial run says how many tasks are still to come."""
+    from dmocc.runner import summary
+
+    study_file = tmp_path / "study.toml"
+    study_file.write_text(GRASP_STUDY)
+    study = load_study(study_file)
+
+    def row(task, objective, success, status, mu):
+        return {"task": task, "base": "tip_pinch_hard", "objective": objective, "success": success,
+                "status": status, "iterations": 700, "wall_time": 90.0, "solve_time": 89.0, "max_violation": 3e-3,
+                "params": {"friction": mu}, "J1": 1e-6, "J2": 0.1, "J3": 0.2, "J4": 0.3}
+
+    rows = [row("0000-tip_pinch_hard-J0", "J0", True, "Solve_Succeeded", 0.7),
+            row("0000-tip_pinch_hard-J1", "J1", True, "Maximum_Iterations_Exceeded; retried: Solve_Succeeded", 0.7),
+            row("0001-tip_pinch_hard-J0", "J0", False, "Maximum_Iterations_Exceeded; retried: Restoration_Failed",
+                0.9)]
+    md = summary(study, rows)
+    assert "3 of 4 tasks done (the rest not run yet)." in md
+    assert "| tip_pinch_hard | 1 of 2 (50 %) | 1 of 1 (100 %) |" in md
+    assert "## Retry fallback: 2 tasks" in md and "## Failures: 1" in md
+    failure = md.split("## Failures: 1")[1]
+    assert "`0001-tip_pinch_hard-J0` (friction = 0.9): Maximum_Iterations_Exceeded; retried: Restoration_Failed" \
+        in failure and "max violation 0.003" in failure

@@ -63,6 +63,7 @@ from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_
 from dmocc.program import GuessMismatch, MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
+from hand_models.contact_geometry import clearance_spheres, contact_surface, digit_point, sphere_centre
 from hand_models.description import load_description
 from hand_models.objects import Box, Cylinder, default_face
 from hand_models.loading import BUNDLED
@@ -182,10 +183,17 @@ class GraspProblem:
         self.support = sc.support_steps  # 1 to nodes_manipulation - 2 (checked by dmocc.scenario)
         self.rows = 3 if sc.contact_model == "hard" else 4
         self.n_lam = self.rows * self.nc
-        for c in sc.contacts:
-            body = model.body(c.body)
-            if body.cylinder is None:
-                raise ValueError(f"scenario {sc.name}: contact body {c.body!r} has no cylinder surface")
+        try:  # each contact's surface on the digit: a link's collision cylinder or sphere
+            self.surfaces = [contact_surface(model, c.body) for c in sc.contacts]
+        except (KeyError, ValueError) as err:
+            raise ValueError(f"scenario {sc.source or sc.name}: {err.args[0]}") from None
+        for c, surface in zip(sc.contacts, self.surfaces):
+            if surface.kind != "cylinder" and [d.body for d in sc.contacts].count(c.body) > 1:
+                raise ValueError(f"scenario {sc.source or sc.name}: two contacts on the {surface.kind} of {c.body!r}; "
+                                 "a second contact on one body needs a digit cylinder (its line of contact)")
+            if surface.kind != "cylinder" and sc.contact_model == "soft":
+                raise ValueError(f"scenario {sc.source or sc.name}: the soft contact model needs a digit cylinder "
+                                 f"(its spin axis is the cylinder's d3), and {c.body!r} touches with a {surface.kind}")
         self.joint_names = [model.pin_model.names[j] for j in range(1, model.pin_model.njoints)
                             if model.pin_model.joints[j].nv == 1]
         if len(self.joint_names) != model.nu or model.floating_base:
@@ -193,6 +201,8 @@ class GraspProblem:
         # what the OCP knows of the hand beyond its URDF: joint roles, couplings, torque bounds
         self.description = load_description(model)
         roles = self.description.roles
+        thumb_links = set(self.description.digits.get("thumb", ()))
+        self.contact_roles = [c.role or ("thumb" if c.body in thumb_links else "finger") for c in sc.contacts]
         self.torque_bounds = np.array([float(sc.torque_bounds.get(_BOUND_KEYS[roles[n]], self.description.torque_bounds[n]))
                                        for n in self.joint_names])
         self.lower = model.pin_model.lowerPositionLimit.copy()
@@ -230,9 +240,7 @@ class GraspProblem:
         """World contact point and digit normal (eq. 4.38) of contact ``c``."""
         body = self.model.body(self.scenario.contacts[c].body)
         qb = q[12 * body.index:12 * body.index + 12]
-        x = qb[0:3] + rho[0] * qb[3:6] + rho[1] * qb[6:9] + rho[2] * qb[9:12]
-        n = (rho[0] * qb[3:6] + rho[1] * qb[6:9]) / body.cylinder[0]
-        return x, n, qb
+        return digit_point(qb, rho), self.surfaces[c].normal(qb, rho), qb
 
     def _coupled_pairs(self) -> list[tuple[int, int, float]]:
         """(followed, coupled, ratio) joint indices of the hand description's couplings,
@@ -296,26 +304,35 @@ class GraspProblem:
         return ca.vertcat(*rows)
 
     def _clearance_rows(self, q, qo) -> tuple:
-        """The digits' collision cylinders kept out of the object (rows >= lower): points on
-        each phalanx axis keep the phalanx radius from the solid (``clearance``, a smooth
-        signed distance), spaced so that an edge of the object between two of them enters by
-        at most ``_CLEARANCE_DEPTH``; the rows keep that much more, so nothing enters between
-        them either. From the closure on, a contact digit's axis is one radius from the object
-        at its contact point, so its rows may then go ``_CONTACT_DEPTH`` below zero (the
-        returned lower bounds; while the hand reaches, ``_build`` raises theirs)."""
-        contact_links = {c.body for c in self.scenario.contacts}
-        digit_links = {link for chain in self.description.digits.values() for link in chain}
+        """The digits' collision geometry kept out of the object (rows >= lower): spheres
+        covering each primitive of every digit link (``clearance_spheres``: points on each
+        phalanx axis at the phalanx radius, spaced so that an edge of the object between two
+        of them enters by at most ``_CLEARANCE_DEPTH``) keep their radius from the solid
+        (``clearance``, a smooth signed distance); the rows keep that much more, so nothing
+        enters between them either. From the closure on, a contact digit's surface touches
+        the object at its contact point, so the rows of a contact body may then go
+        ``_CONTACT_DEPTH`` below zero (the returned lower bounds; while the hand reaches,
+        ``_build`` raises theirs)."""
+        contact_bodies = {self.model.body(c.body).index for c in self.scenario.contacts}
         rows, lower = [], []
-        for b in self.model.bodies:
-            if b.cylinder is None or b.link not in digit_links:
-                continue
-            radius, half = b.cylinder
-            spacing = 2.0 * np.sqrt(2.0 * radius * _CLEARANCE_DEPTH - _CLEARANCE_DEPTH**2)
+        for b, link in self._digit_links():
             qb = q[12 * b.index:12 * b.index + 12]
-            for s in np.linspace(-1.0, 1.0, int(np.ceil(2.0 * half / spacing)) + 1):
-                rows.append(self.obj.clearance(qo, qb[0:3] + s * half * qb[9:12]) - radius)
-                lower.append(-_CONTACT_DEPTH if b.link in contact_links else _CLEARANCE_DEPTH)
+            for centre, radius in clearance_spheres(self.model, link, _CLEARANCE_DEPTH):
+                rows.append(self.obj.clearance(qo, sphere_centre(qb, centre)) - radius)
+                lower.append(-_CONTACT_DEPTH if b.index in contact_bodies else _CLEARANCE_DEPTH)
         return ca.vertcat(*rows), np.array(lower)
+
+    def _digit_links(self) -> list:
+        """(body, link) of every link of the description's digits, in body order (a body's
+        own link first, then the links fixed to it)."""
+        digit_links = {link for chain in self.description.digits.values() for link in chain}
+        pm = self.model.pin_model
+        out = []
+        for b in self.model.bodies:
+            fixed = [f.name for f in pm.frames if f.type == pin.FrameType.BODY and f.parentJoint == b.pin_joint
+                     and f.name != b.link]
+            out += [(b, link) for link in [b.link, *fixed] if link in digit_links]
+        return out
 
     def _edge_margins(self) -> list[float]:
         """Per contact: how far its point on the object keeps from the face's edges (m)."""
@@ -420,12 +437,13 @@ class GraspProblem:
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
     def _contact_point_variables(self, prog):
-        """The contact points on the digits ``rho`` (in the body's directors, on its cylinder
-        of radius r: ``rho_x^2 + rho_y^2 = r^2``, the "digit surface" rows) and on the object.
+        """The contact points on the digits ``rho`` (in the body's directors, on its contact
+        surface: on a cylinder of radius r ``rho_x^2 + rho_y^2 = r^2``, on a sphere
+        ``|rho - c|^2 = r^2``, the "digit surface" rows) and on the object.
 
         The scenario's area ``lower <= rho <= upper`` (eq. 3.32) is kept for the axial
         coordinate and for radial bounds inside the radius. A radial bound at +-r or beyond
-        is implied by the cylinder and is left out: at +-r it touches the circle, so where a
+        (about a sphere's centre, in every coordinate) is implied by the surface and is left out: at +-r it touches the circle, so where a
         contact point reaches it (the pulp's centre, y = -r) its gradient is parallel to the
         digit surface row's, the active constraints are linearly dependent and the
         multipliers of the two are not determined. With those bounds the four studies took
@@ -435,15 +453,18 @@ class GraspProblem:
         hi = np.array([c.rho_upper for c in self.scenario.contacts], float)
         lo_var, hi_var = lo.copy(), hi.copy()
         guess = np.zeros((self.nc, 3))
-        for c, spec in enumerate(self.scenario.contacts):
-            r = self.model.body(spec.body).cylinder[0]
-            implied = r * (1.0 - 1e-9)
-            lo_var[c, :2] = np.where(lo[c, :2] <= -implied, -np.inf, lo[c, :2])
-            hi_var[c, :2] = np.where(hi[c, :2] >= implied, np.inf, hi[c, :2])
-            centre = (lo[c] + hi[c]) / 2
-            radial = centre[:2] if np.linalg.norm(centre[:2]) > 1e-9 else np.array([0.0, -1.0])
-            guess[c, :2] = r * radial / np.linalg.norm(radial)
-            guess[c, 2] = centre[2]
+        for c, surface in enumerate(self.surfaces):
+            implied = surface.radius * (1.0 - 1e-9)
+            middle = (lo[c] + hi[c]) / 2
+            if surface.kind == "cylinder":
+                lo_var[c, :2] = np.where(lo[c, :2] <= -implied, -np.inf, lo[c, :2])
+                hi_var[c, :2] = np.where(hi[c, :2] >= implied, np.inf, hi[c, :2])
+                guess[c] = surface.point_towards(middle, middle[2])
+            else:
+                centre = np.asarray(surface.centre)
+                lo_var[c] = np.where(lo[c] <= centre - implied, -np.inf, lo[c])
+                hi_var[c] = np.where(hi[c] >= centre + implied, np.inf, hi[c])
+                guess[c] = surface.point_towards(middle - centre)
         rho = prog.new_variables("rho", (self.nc, 3), lo_var, hi_var, guess)
         rho_o = prog.new_variables("rho_obj", (self.nc, 3), -1.0, 1.0, 0.0)
         return rho, rho_o
@@ -461,7 +482,6 @@ class GraspProblem:
         shared = self._shared_bodies() if geometry != "contacts" and isinstance(obj, Box) else {}
         for c in range(self.nc):
             x, n, _ = self._digit(q, c, rho[c, :].T)
-            r = self.model.body(sc.contacts[c].body).cylinder[0]
             prog.add_constraint(x - obj.point(qo, rho_o[c, :].T), group="contact closure", label=f"contact {c}")
             if c in shared:
                 # a second contact of a digit on a flat face, the digit aligned with the face at the
@@ -471,7 +491,7 @@ class GraspProblem:
                 prog.add_constraint(rho[c, 0:2] - rho[shared[c], 0:2], group="digit surface",
                                     label=f"contact {c} on the line of contact {shared[c]}")
             else:
-                prog.add_constraint(rho[c, 0] ** 2 + rho[c, 1] ** 2 - r**2, group="digit surface",
+                prog.add_constraint(self.surfaces[c].surface_row(rho[c, :]), group="digit surface",
                                     label=f"contact {c}")
                 prog.add_constraint(obj.surface_constraint(rho_o[c, :].T, self.faces[c]), group="object surface",
                                     label=f"contact {c}")
@@ -490,8 +510,8 @@ class GraspProblem:
                 rows = rows + _elastic_slack(prog, rows.shape[0], "closure")
             prog.add_constraint(rows, lower, np.inf, group="digit clearance", label="closure")
         if "normal_angle" in task:
-            thumbs = [c for c, s in enumerate(sc.contacts) if s.role == "thumb"]
-            fingers = [c for c, s in enumerate(sc.contacts) if s.role != "thumb"]
+            thumbs = [c for c, role in enumerate(self.contact_roles) if role == "thumb"]
+            fingers = [c for c, role in enumerate(self.contact_roles) if role != "thumb"]
             for t in thumbs:
                 for f in fingers:
                     prog.add_constraint(ca.dot(normals[t], normals[f]) - np.cos(np.radians(task["normal_angle"])),
@@ -510,10 +530,10 @@ class GraspProblem:
 
     def _start_from(self, theta):
         """The start posture of a closure posture ``theta`` (numbers or SX): its arm joints,
-        the digits opened to the scenario's ``[start]`` angles (default: extended, 0 deg,
-        within the limits), DIP = 2/3 PIP (eq. 4.44)."""
-        values = [theta[i] if self.arm[i] else float(np.clip(0.0, self.lower[i], self.upper[i]))
-                  for i in range(len(self.joint_names))]
+        the digits opened to the scenario's ``[start]`` angles (default: the hand
+        description's rest posture), the couplings (DIP = 2/3 PIP, eq. 4.44)."""
+        rest = self.description.rest
+        values = [theta[i] if self.arm[i] else rest[name] for i, name in enumerate(self.joint_names)]
         for name, deg in self.scenario.start.items():
             values[self.joint_index(name)] = float(np.radians(deg))
         for pip, dip, ratio in self._coupled_pairs():

@@ -63,7 +63,7 @@ class ContactSpec:
     rho_lower: tuple[float, float, float]
     rho_upper: tuple[float, float, float]
     face: str | None = None
-    role: str = "finger"  # "thumb" or "finger": for the normal-angle constraint (eq. 4.39)
+    role: str | None = None  # "thumb" or "finger" (eq. 4.39); None: "thumb" on the hand's thumb digit
 
 
 @dataclass(frozen=True)
@@ -184,7 +184,7 @@ def with_values(scenario: Scenario, values: dict) -> Scenario:
 def _from_dict(raw: dict, source: str) -> Scenario:
     v = validate_scenario(raw, source)
     contacts = tuple(ContactSpec(c.body, tuple(c.rho_lower), tuple(c.rho_upper), c.face,
-                                 c.role or ("thumb" if c.body.startswith("thumb") else "finger"))
+                                 c.role)
                      for c in v.contacts)
 
     def given(key, default):

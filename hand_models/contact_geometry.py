@@ -1,16 +1,32 @@
-"""Contact points on the digits (thesis section 3.3, eq. 3.31-3.32).
+"""Contact points and surfaces on the digits (thesis section 3.3, eq. 3.31-3.32, 4.38).
 
-A digit is a body whose collision geometry is a cylinder of radius ``r`` and
-half length ``l`` along its third director, centred at its centre of mass
-(``Body.cylinder``). A point on it has coefficients ``rho`` in the body's
-director frame, ``x = phi + rho_1 d1 + rho_2 d2 + rho_3 d3``. Functions work
-on NumPy arrays and CasADi symbols.
+A point of a body has coefficients ``rho`` in the body's director frame,
+``x = phi + rho_1 d1 + rho_2 d2 + rho_3 d3``. A digit touches an object with the
+surface of a link's collision primitive, in the same coefficients:
+
+- :class:`CylinderSurface`: the thesis' phalanx, a cylinder of radius ``r`` and half
+  length ``l`` along ``d3`` through the centre of mass (``Body.cylinder``, the
+  generated hands): ``rho_1^2 + rho_2^2 = r^2`` (eq. 3.31), normal
+  ``(rho_1 d1 + rho_2 d2) / r`` (eq. 4.38).
+- :class:`SphereSurface`: a fingertip sphere of radius ``r`` centred at ``c`` (a robot
+  hand's tip link, fixed to the distal body): ``|rho - c|^2 = r^2``, normal
+  ``D (rho - c) / r``.
+
+:func:`contact_surface` reads the surface of a link from the hand's collision geometry;
+:func:`clearance_spheres` covers every collision primitive of a link with spheres (in the
+same coefficients) whose clearance from an object keeps the primitive out of it. Functions
+work on NumPy arrays and CasADi symbols.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
+
+# m: a box link is covered by spheres whose union reaches at most this far beyond its faces
+BOX_COVER_BULGE = 2e-3
 
 
 def digit_point(q_body, rho):
@@ -31,3 +47,141 @@ def digit_surface_limits(rho, lower, upper):
         return ca.vertcat(rho - ca.DM(upper), ca.DM(lower) - rho)
     rho = np.asarray(rho, float)
     return np.concatenate([rho - np.asarray(upper, float), np.asarray(lower, float) - rho])
+
+
+@dataclass(frozen=True)
+class CylinderSurface:
+    """The phalanx cylinder along ``d3`` through the centre of mass (eq. 3.31, 4.38)."""
+
+    radius: float
+    half_length: float
+    kind = "cylinder"
+
+    def surface_row(self, rho):
+        """``= 0`` on the surface (eq. 3.31)."""
+        return digit_surface_constraint(rho, self.radius)
+
+    def normal(self, q_body, rho):
+        """The outward unit normal at the surface point ``rho`` (world; eq. 4.38)."""
+        return (rho[0] * q_body[3:6] + rho[1] * q_body[6:9]) / self.radius
+
+    def point_towards(self, direction: np.ndarray, axial: float) -> np.ndarray:
+        """The surface point whose normal has the radial part of ``direction`` (director
+        coefficients; ``-d2`` if it has none) at the axial coefficient ``axial``."""
+        radial = np.asarray(direction[:2], float)
+        radial = radial if np.linalg.norm(radial) > 1e-9 else np.array([0.0, -1.0])
+        return np.array([*(self.radius * radial / np.linalg.norm(radial)), axial])
+
+
+@dataclass(frozen=True)
+class SphereSurface:
+    """A sphere of ``radius`` centred at ``centre`` (director coefficients of its body)."""
+
+    centre: tuple[float, float, float]
+    radius: float
+    kind = "sphere"
+
+    def surface_row(self, rho):
+        """``= 0`` on the surface: ``|rho - c|^2 - r^2``."""
+        c = self.centre
+        return (rho[0] - c[0]) ** 2 + (rho[1] - c[1]) ** 2 + (rho[2] - c[2]) ** 2 - self.radius**2
+
+    def normal(self, q_body, rho):
+        """The outward unit normal at the surface point ``rho`` (world): ``D (rho - c) / r``."""
+        c = self.centre
+        return ((rho[0] - c[0]) * q_body[3:6] + (rho[1] - c[1]) * q_body[6:9]
+                + (rho[2] - c[2]) * q_body[9:12]) / self.radius
+
+    def point_towards(self, direction: np.ndarray, axial: float | None = None) -> np.ndarray:
+        """The surface point whose normal is ``direction`` (director coefficients; ``-d2``
+        if it is zero)."""
+        d = np.asarray(direction, float)
+        d = d if np.linalg.norm(d) > 1e-9 else np.array([0.0, -1.0, 0.0])
+        return np.asarray(self.centre) + self.radius * d / np.linalg.norm(d)
+
+
+def _link_geometries(model, link: str) -> list:
+    """The collision geometry objects attached to URDF link ``link``."""
+    frames = model.pin_model.frames
+    return [go for go in model.pin_geometry.geometryObjects if frames[go.parentFrame].name == link]
+
+
+def _in_directors(body, translation: np.ndarray) -> np.ndarray:
+    """Director coefficients of a point given in the body's joint frame."""
+    return body.principal_axes.T @ (np.asarray(translation, float) - body.com)
+
+
+def contact_surface(model, link: str) -> CylinderSurface | SphereSurface:
+    """The surface with which link ``link`` touches objects: its one collision primitive, a
+    cylinder along the body's ``d3`` through its centre of mass or a sphere. The error
+    names the link and what it has."""
+    import coal
+
+    body = model.body(link)
+    objs = _link_geometries(model, link)
+    if len(objs) == 1 and isinstance(objs[0].geometry, coal.Sphere):
+        centre = _in_directors(body, objs[0].placement.translation)
+        return SphereSurface(tuple(float(v) for v in centre), float(objs[0].geometry.radius))
+    if len(objs) == 1 and body.link == link and body.cylinder is not None:
+        return CylinderSurface(*body.cylinder)
+    kinds = [type(go.geometry).__name__ for go in objs] or ["no collision geometry"]
+    raise ValueError(f"hand {model.name!r}: link {link!r} has no contact surface: a contact needs one collision "
+                     "cylinder along the body's d3 through its centre of mass, or one sphere; it has "
+                     + ", ".join(kinds))
+
+
+def clearance_spheres(model, link: str, depth: float) -> list[tuple[np.ndarray, float]]:
+    """Spheres (director coefficients of the centre, radius) that cover the collision
+    primitives of ``link``: an object clear of every sphere is clear of the link.
+
+    A cylinder or capsule: spheres of its radius on its axis, spaced so that an edge of the
+    object between two of them enters the primitive by at most ``depth`` (the phalanx rows
+    of the thesis' clearance); for the cylinder along ``d3`` through the centre of mass the
+    centres are exactly ``(0, 0, s)``. A sphere: itself. A box: spheres on its mid-plane
+    (normal to its thinnest side, half-thickness ``a``) of radius ``a + BOX_COVER_BULGE``,
+    on a grid fine enough that every point of the box lies in one."""
+    import coal
+
+    body = model.body(link)
+    out = []
+    for go in _link_geometries(model, link):
+        shape, placement = go.geometry, go.placement
+        if isinstance(shape, (coal.Cylinder, coal.Capsule)):
+            radius, half = float(shape.radius), float(shape.halfLength)
+            spacing = 2.0 * np.sqrt(2.0 * radius * depth - depth**2)
+            steps = np.linspace(-1.0, 1.0, int(np.ceil(2.0 * half / spacing)) + 1)
+            if body.link == link and body.cylinder is not None:
+                out += [(np.array([0.0, 0.0, s * half]), radius) for s in steps]
+            else:
+                centre = _in_directors(body, placement.translation)
+                axis = body.principal_axes.T @ placement.rotation[:, 2]
+                out += [(centre + s * half * axis, radius) for s in steps]
+        elif isinstance(shape, coal.Sphere):
+            out.append((_in_directors(body, placement.translation), float(shape.radius)))
+        elif isinstance(shape, coal.Box):
+            half = np.asarray(shape.halfSide, float)
+            thin = int(np.argmin(half))
+            a = half[thin]
+            radius = a + BOX_COVER_BULGE
+            spacing = np.sqrt(2.0) * np.sqrt(radius**2 - a**2)  # a square cell's corner is within the sphere
+            axes = [j for j in range(3) if j != thin]
+            grids = [np.linspace(-half[j], half[j], int(np.ceil(2.0 * half[j] / spacing)) + 1) for j in axes]
+            for u in grids[0]:
+                for v in grids[1]:
+                    local = np.zeros(3)
+                    local[axes[0]], local[axes[1]] = u, v
+                    out.append((_in_directors(body, placement.translation + placement.rotation @ local), radius))
+        else:
+            raise ValueError(f"hand {model.name!r}: link {link!r} has a {type(shape).__name__} collision geometry; "
+                             "the clearance rows cover cylinders, capsules, spheres and boxes")
+    return out
+
+
+def sphere_centre(q_body, coefficients: np.ndarray):
+    """World position of a clearance sphere's centre (``digit_point`` without zero terms,
+    so that the cylinder's rows are ``phi + s d3``)."""
+    x = q_body[0:3]
+    for i, c in enumerate(coefficients):
+        if c != 0.0:
+            x = x + float(c) * q_body[3 + 3 * i:6 + 3 * i]
+    return x

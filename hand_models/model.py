@@ -159,10 +159,16 @@ class HandModel:
         return tuple(j for j in self.joints if j.kind != "fixed")
 
     def body(self, name: str) -> Body:
-        """The body whose URDF link is ``name``."""
+        """The body whose URDF link is ``name``, or that carries the link ``name`` through
+        fixed joints (a fingertip link of a robot hand)."""
         for b in self.bodies:
             if b.link == name:
                 return b
+        if self.pin_model.existFrame(name):
+            joint = self.pin_model.frames[self.pin_model.getFrameId(name)].parentJoint
+            for b in self.bodies:
+                if b.pin_joint == joint:
+                    return b
         raise KeyError(f"model {self.name!r} has no body {name!r}; bodies: {[b.link for b in self.bodies]}")
 
     def joint(self, name: str) -> Joint:

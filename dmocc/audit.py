@@ -189,7 +189,12 @@ def _hand_and_bounds(solution) -> tuple[str, np.ndarray]:
     except FileNotFoundError as err:
         raise ValueError(f"solution of {solution.scenario!r} records neither its hand nor its torque bounds, and "
                          f"no bundled scenario has that name ({err})") from None
-    return info.get("hand", sc.hand), np.array([sc.torque_bound(n) for n in info["joint_names"]])
+    from dmocc.grasp import _hand_source, joint_torque_bounds
+    from hand_models import load_hand
+    from hand_models.description import load_description
+
+    hand = info.get("hand", _hand_source(sc))
+    return hand, joint_torque_bounds(sc, load_description(load_hand(hand)), info["joint_names"])
 
 
 def _motion(solution, model=None) -> _Motion:

@@ -63,7 +63,8 @@ from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_
 from dmocc.program import GuessMismatch, MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
-from hand_models.contact_geometry import clearance_spheres, contact_surface, digit_point, sphere_centre
+from hand_models.contact_geometry import (BOX_COVER_BULGE, BOX_COVER_BULGE_AWAY, clearance_spheres, contact_surface,
+                                          digit_point, sphere_centre)
 from hand_models.description import load_description
 from hand_models.objects import Box, Cylinder, default_face
 from hand_models.loading import BUNDLED
@@ -148,6 +149,16 @@ _FROM_OPTIMUM = {"mu_strategy": "monotone", "mu_init": 1e-7}
 _FROM_OPTIMUM_MAX_ITER = 150
 
 
+def joint_torque_bounds(scenario: Scenario, description, joint_names: list[str]) -> np.ndarray:
+    """Per joint (N m): the scenario's ``[torque_bounds]`` of the joint's role in the hand
+    description, else the description's bound (default the URDF's ``effort``)."""
+    out = []
+    for name in joint_names:
+        given = scenario.torque_bounds.get(_BOUND_KEYS[description.roles[name]])
+        out.append(float(given) if given is not None else float(description.torque_bounds[name]))
+    return np.array(out)
+
+
 def _describe(options: dict) -> str:
     return ", ".join(f"{k} = {v}" for k, v in options.items()) or "default settings"
 
@@ -203,8 +214,7 @@ class GraspProblem:
         roles = self.description.roles
         thumb_links = set(self.description.digits.get("thumb", ()))
         self.contact_roles = [c.role or ("thumb" if c.body in thumb_links else "finger") for c in sc.contacts]
-        self.torque_bounds = np.array([float(sc.torque_bounds.get(_BOUND_KEYS[roles[n]], self.description.torque_bounds[n]))
-                                       for n in self.joint_names])
+        self.torque_bounds = joint_torque_bounds(sc, self.description, self.joint_names)
         self.lower = model.pin_model.lowerPositionLimit.copy()
         self.upper = model.pin_model.upperPositionLimit.copy()
         self.arm = np.array([roles[n] in ("base", "arm", "wrist") for n in self.joint_names])
@@ -317,7 +327,8 @@ class GraspProblem:
         rows, lower = [], []
         for b, link in self._digit_links():
             qb = q[12 * b.index:12 * b.index + 12]
-            for centre, radius in clearance_spheres(self.model, link, _CLEARANCE_DEPTH):
+            bulge = BOX_COVER_BULGE if b.index in contact_bodies else BOX_COVER_BULGE_AWAY
+            for centre, radius in clearance_spheres(self.model, link, _CLEARANCE_DEPTH, bulge):
                 rows.append(self.obj.clearance(qo, sphere_centre(qb, centre)) - radius)
                 lower.append(-_CONTACT_DEPTH if b.index in contact_bodies else _CLEARANCE_DEPTH)
         return ca.vertcat(*rows), np.array(lower)
@@ -944,7 +955,7 @@ class GraspProblem:
             theta[n] = th_g + s * arm_motion
         theta = np.clip(theta, self.lower, self.upper)
         data = model.pin_model.createData()
-        palm = model.body("palm").pin_joint if any(b.link == "palm" for b in model.bodies) else model.bodies[0].pin_joint
+        palm = self._palm_joint()
         pin.forwardKinematics(model.pin_model, data, th_g)
         ref_pose = data.oMi[palm].copy()
         obj_pose0 = pin.SE3(self.obj_rotation, self.q_obj_start[:3])
@@ -976,6 +987,18 @@ class GraspProblem:
             guess["o_obj"] = o
         return guess
 
+    def _palm_joint(self) -> int:
+        """The Pinocchio joint that moves the palm: that of the body the first digit's first
+        link hangs from, past massless intermediate joints (0, the universe, for a hand fixed
+        to the ground at its palm)."""
+        pm = self.model.pin_model
+        bodies = {b.pin_joint for b in self.model.bodies}
+        first = next(iter(self.description.digits.values()))[0]
+        joint = pm.parents[pm.frames[pm.getFrameId(first)].parentJoint]
+        while joint != 0 and joint not in bodies:
+            joint = pm.parents[joint]
+        return int(joint)
+
     def _manipulation_arm_motion(self) -> np.ndarray:
         """Joint-angle change of the arm that performs the task with a rigid grasp
         (least squares on the palm's motion; the forearm and wrist joints only)."""
@@ -990,7 +1013,7 @@ class GraspProblem:
         th = self.closure["theta"]
         pin.computeJointJacobians(model.pin_model, data, th)
         pin.forwardKinematics(model.pin_model, data, th)
-        frame = model.body("palm").pin_joint
+        frame = self._palm_joint()
         jac = pin.getJointJacobian(model.pin_model, data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         obj_offset = self.q_obj_start[:3] - data.oMi[frame].translation
         lin = jac[:3] + _skew(obj_offset).T @ jac[3:]  # velocity of the object centre riding on the palm

@@ -556,8 +556,10 @@ def summary(study: Study, rows: list[dict]) -> str:
     return "\n".join(md) + "\n"
 
 
-def _params_text(params: dict) -> str:
-    return ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in params.items())
+def _params_text(row: dict) -> str:
+    """A catalogue row's drawn or gridded parameters (its ``param.*`` columns)."""
+    return ", ".join(f"{k.removeprefix('param.')} = {v:.4g}" if isinstance(v, float) else f"{k.removeprefix('param.')} = {v}"
+                     for k, v in row.items() if k.startswith("param."))
 
 
 def _grasp_outcomes(study: Study, rows: list[dict]) -> list[str]:
@@ -582,16 +584,16 @@ def _grasp_outcomes(study: Study, rows: list[dict]) -> list[str]:
     md += ["", f"## Retry fallback: {len(retried)} tasks", "",
            "A first IPOPT attempt that fails within 600 iterations is repeated from the same start with the "
            "start's other settings (`GraspProblem.solve`); these tasks needed it:", ""]
-    md += [f"- `{r['task']}` ({_params_text(r['params'])}): {r['status']}, {r['iterations']} iterations, "
+    md += [f"- `{r['task']}` ({_params_text(r)}): {r['status']}, {r['iterations']} iterations, "
            f"{r['wall_time']:.0f} s" for r in retried] or ["- none"]
     failed = [r for r in rows if not r["success"]]
     md += ["", f"## Failures: {len(failed)}", ""]
-    md += [f"- `{r['task']}` ({_params_text(r['params'])}): {r['status']} after {r['iterations']} iterations, "
+    md += [f"- `{r['task']}` ({_params_text(r)}): {r['status']} after {r['iterations']} iterations, "
            f"max violation {r['max_violation']:.2g}" for r in failed] or ["- none"]
     slowest = sorted(rows, key=lambda r: -r["wall_time"])[:5]
     md += ["", "## Slowest solves", "", "| task | parameters | iterations | wall time (s) | status |",
            "|---|---|---|---|---|"]
-    md += [f"| `{r['task']}` | {_params_text(r['params'])} | {r['iterations']} | {r['wall_time']:.0f} | {r['status']} |"
+    md += [f"| `{r['task']}` | {_params_text(r)} | {r['iterations']} | {r['wall_time']:.0f} | {r['status']} |"
            for r in slowest]
     return md
 

@@ -107,15 +107,6 @@ class Scenario:
 
         return GraspProblem(self, **kwargs)
 
-    def torque_bound(self, joint: str) -> float:
-        """The torque bound (N m) of a joint: ``[torque_bounds]`` by name prefix (forearm,
-        wrist, thumb), the fingers' bound otherwise."""
-        tb = self.torque_bounds
-        for prefix in ("forearm", "wrist", "thumb"):
-            if joint.startswith(prefix):
-                return float(tb[prefix])
-        return float(tb["fingers"])
-
     def with_grid(self, grid: str) -> "Scenario":
         """The same task on the scenario's default grid (``"resolved"``) or with the node
         counts of thesis table 5.1 (``"thesis"``, the file's ``thesis_nodes``)."""

@@ -43,12 +43,14 @@ def _nonzero(v: list[float] | None, key: str) -> None:
 
 
 class TorqueBounds(_Table):
-    """``[torque_bounds]``: N m per joint group (by name prefix; ``fingers`` for the rest)."""
+    """``[torque_bounds]``: N m per joint role of the hand description (``forearm`` for its
+    base and arm joints, ``wrist``, ``thumb``, ``fingers``); a role not given keeps the
+    description's bound (default: the URDF's ``effort``)."""
 
-    forearm: Positive
-    wrist: Positive
-    thumb: Positive
-    fingers: Positive
+    forearm: Positive | None = None
+    wrist: Positive | None = None
+    thumb: Positive | None = None
+    fingers: Positive | None = None
 
 
 class ObjectSpec(_Table):
@@ -132,7 +134,7 @@ class ScenarioFile(_Table):
     thesis_nodes: Annotated[list[NodeCount], Field(min_length=2, max_length=2)] | None = None
     duration_bounds: Annotated[list[Positive], Field(min_length=2, max_length=2)] = [0.01, 0.5]
     duration_initial: Positive = 0.1
-    torque_bounds: TorqueBounds
+    torque_bounds: TorqueBounds = TorqueBounds()
     object: ObjectSpec
     contacts: Annotated[list[ContactSpecModel], Field(min_length=1)]
     start: dict[str, Finite] = {}

@@ -26,7 +26,10 @@ import casadi as ca
 import numpy as np
 
 # m: a box link is covered by spheres whose union reaches at most this far beyond its faces
-BOX_COVER_BULGE = 2e-3
+# (the contact bodies; the rest of the hand, which keeps away from the object, 5 mm: 9
+# spheres instead of 36 on an Allegro phalanx)
+BOX_COVER_BULGE = 1e-3
+BOX_COVER_BULGE_AWAY = 5e-3
 
 
 def digit_point(q_body, rho):
@@ -130,7 +133,7 @@ def contact_surface(model, link: str) -> CylinderSurface | SphereSurface:
                      + ", ".join(kinds))
 
 
-def clearance_spheres(model, link: str, depth: float) -> list[tuple[np.ndarray, float]]:
+def clearance_spheres(model, link: str, depth: float, bulge: float = BOX_COVER_BULGE) -> list[tuple[np.ndarray, float]]:
     """Spheres (director coefficients of the centre, radius) that cover the collision
     primitives of ``link``: an object clear of every sphere is clear of the link.
 
@@ -138,8 +141,8 @@ def clearance_spheres(model, link: str, depth: float) -> list[tuple[np.ndarray, 
     object between two of them enters the primitive by at most ``depth`` (the phalanx rows
     of the thesis' clearance); for the cylinder along ``d3`` through the centre of mass the
     centres are exactly ``(0, 0, s)``. A sphere: itself. A box: spheres on its mid-plane
-    (normal to its thinnest side, half-thickness ``a``) of radius ``a + BOX_COVER_BULGE``,
-    on a grid fine enough that every point of the box lies in one."""
+    (normal to its thinnest side, half-thickness ``a``) of radius ``a + bulge``, on a grid
+    fine enough that every point of the box lies in one."""
     import coal
 
     body = model.body(link)
@@ -162,7 +165,7 @@ def clearance_spheres(model, link: str, depth: float) -> list[tuple[np.ndarray, 
             half = np.asarray(shape.halfSide, float)
             thin = int(np.argmin(half))
             a = half[thin]
-            radius = a + BOX_COVER_BULGE
+            radius = a + bulge
             spacing = np.sqrt(2.0) * np.sqrt(radius**2 - a**2)  # a square cell's corner is within the sphere
             axes = [j for j in range(3) if j != thin]
             grids = [np.linspace(-half[j], half[j], int(np.ceil(2.0 * half[j] / spacing)) + 1) for j in axes]

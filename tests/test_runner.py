@@ -243,7 +243,7 @@ def test_a_grasp_summary_gives_rates_per_scenario_and_lists_every_failure_and_re
     def row(task, objective, success, status, mu):
         return {"task": task, "base": "tip_pinch_hard", "objective": objective, "success": success,
                 "status": status, "iterations": 700, "wall_time": 90.0, "solve_time": 89.0, "max_violation": 3e-3,
-                "params": {"friction": mu}, "J1": 1e-6, "J2": 0.1, "J3": 0.2, "J4": 0.3}
+                "param.friction": mu, "J1": 1e-6, "J2": 0.1, "J3": 0.2, "J4": 0.3}
 
     rows = [row("0000-tip_pinch_hard-J0", "J0", True, "Solve_Succeeded", 0.7),
             row("0000-tip_pinch_hard-J1", "J1", True, "Maximum_Iterations_Exceeded; retried: Solve_Succeeded", 0.7),

@@ -150,6 +150,7 @@ class _Motion:
     o_obj: np.ndarray  # (n_c, 3) soft contacts' object-fixed vector (eq. 3.19)
     rho: np.ndarray  # (n_c, 3) contact points on the digits, in the bodies' directors
     bodies: list  # contact bodies (hand_models Body)
+    links: list  # the contacts' links (the body's own, or a fingertip link fixed to it)
     mass: float
     inertia: np.ndarray  # (3,) principal moments of the object about its directors
     size: float  # m: the object's smallest half-extent
@@ -214,7 +215,7 @@ def _motion(solution, model=None) -> _Motion:
                    bound=bound, q_obj=np.asarray(d["q_obj"], float),
                    force=np.asarray(d["contact_force"], float), spin=spin,
                    o_obj=np.asarray(v.get("o_obj", np.zeros((nc, 3))), float), rho=np.asarray(v["rho"], float),
-                   bodies=[model.body(b) for b in info["contacts"]], mass=float(info["object"]["mass"]),
+                   bodies=[model.body(b) for b in info["contacts"]], links=list(info["contacts"]), mass=float(info["object"]["mass"]),
                    inertia=inertia, size=size, support=int(info.get("support_steps", 1)),
                    object_spec=dict(info["object"]), friction=float(info["friction"]),
                    torsional_friction=float(info.get("torsional_friction", 0.0)),

@@ -46,15 +46,27 @@ def _rotation(q12: np.ndarray) -> np.ndarray:
 
 
 def contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per contact: its world point on the digit, the digit surface's outward normal there,
-    and the digit's axis d3 (Pinocchio's placement of the contact body)."""
-    pin.forwardKinematics(m.model.pin_model, data, theta)
+    """Per contact: its world point on the digit, the digit surface's outward normal there
+    and the digit's axis d3. The normal is that of the contact link's collision primitive
+    as Pinocchio places it (a cylinder's radial direction about its axis, a sphere's from its
+    centre), not the OCP's surface rows."""
+    import coal
+
+    pm, geom = m.model.pin_model, m.model.pin_geometry
+    pin.forwardKinematics(pm, data, theta)
+    gdata = geom.createData()
+    pin.updateGeometryPlacements(pm, data, geom, gdata)
     out = []
     for c, body in enumerate(m.bodies):
         oMi = data.oMi[body.pin_joint]
         axes = oMi.rotation @ body.principal_axes
         point = oMi.rotation @ body.com + oMi.translation + axes @ m.rho[c]
-        normal = axes @ np.array([m.rho[c, 0], m.rho[c, 1], 0.0])
+        i = next(i for i, go in enumerate(geom.geometryObjects) if pm.frames[go.parentFrame].name == m.links[c])
+        placed = gdata.oMg[i]
+        normal = point - placed.translation
+        if isinstance(geom.geometryObjects[i].geometry, (coal.Cylinder, coal.Capsule)):
+            axis = placed.rotation[:, 2]
+            normal = normal - (normal @ axis) * axis
         out.append((point, normal / np.linalg.norm(normal), axes[:, 2]))
     return out
 
@@ -112,7 +124,14 @@ def penetration(m, spline) -> dict:
     patches and within them, with where they happen."""
     shape = _coal_shape(m.object_spec)
     data = m.model.pin_model.createData()
-    contact_links = {b.link: [c for c, body in enumerate(m.bodies) if body.link == b.link] for b in m.bodies}
+    # the contacts on each contact body; a collision geometry of any link of that body (the
+    # body's own, a fingertip fixed to it) near one of them enters within its contact patch
+    frames = m.model.pin_model.frames
+    contact_links = {}
+    for go in m.model.pin_geometry.geometryObjects:
+        on_body = [c for c, body in enumerate(m.bodies) if body.pin_joint == go.parentJoint]
+        if on_body:
+            contact_links[frames[go.parentFrame].name] = on_body
     path = ObjectPath(m)
     times = [m.t[0]]
     for a, b in zip(m.t[:-1], m.t[1:]):

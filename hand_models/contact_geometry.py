@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-# m: a box link is covered by spheres whose union reaches at most this far beyond its faces
-# (the contact bodies; the rest of the hand, which keeps away from the object, 5 mm: 9
-# spheres instead of 36 on an Allegro phalanx)
+# m: a box link is covered by spheres whose union reaches this far beyond its broad faces
+# (``clearance_spheres``; the contact bodies, and 5 mm for the rest of the hand, which keeps
+# away from the object: 6 spheres instead of 30 on the Allegro phalanx link_2.0)
 BOX_COVER_BULGE = 1e-3
 BOX_COVER_BULGE_AWAY = 5e-3
 
@@ -140,9 +140,12 @@ def clearance_spheres(model, link: str, depth: float, bulge: float = BOX_COVER_B
     A cylinder or capsule: spheres of its radius on its axis, spaced so that an edge of the
     object between two of them enters the primitive by at most ``depth`` (the phalanx rows
     of the thesis' clearance); for the cylinder along ``d3`` through the centre of mass the
-    centres are exactly ``(0, 0, s)``. A sphere: itself. A box: spheres on its mid-plane
-    (normal to its thinnest side, half-thickness ``a``) of radius ``a + bulge``, on a grid
-    fine enough that every point of the box lies in one."""
+    centres are exactly ``(0, 0, s)``. A sphere: itself. A box: spheres of radius
+    ``a + bulge`` on its mid-plane (normal to its thinnest side, half-thickness ``a``), on a
+    grid of spacing ``s <= sqrt(2) sqrt((a + bulge)^2 - a^2)`` inset by ``s / 2`` from the
+    edges, so that every point of the box lies in one. The union reaches ``bulge`` beyond the
+    box's two broad faces and ``a + bulge - s / 2`` beyond the narrow ones (a conservative
+    clearance there)."""
     import coal
 
     body = model.body(link)
@@ -167,8 +170,10 @@ def clearance_spheres(model, link: str, depth: float, bulge: float = BOX_COVER_B
             a = half[thin]
             radius = a + bulge
             spacing = np.sqrt(2.0) * np.sqrt(radius**2 - a**2)  # a square cell's corner is within the sphere
+            inset = spacing / 2  # the outer centres this far inside the box's edges still cover its corners
             axes = [j for j in range(3) if j != thin]
-            grids = [np.linspace(-half[j], half[j], int(np.ceil(2.0 * half[j] / spacing)) + 1) for j in axes]
+            grids = [np.linspace(-(half[j] - inset), half[j] - inset, int(np.ceil(2.0 * (half[j] - inset) / spacing)) + 1)
+                     if half[j] > inset else np.zeros(1) for j in axes]
             for u in grids[0]:
                 for v in grids[1]:
                     local = np.zeros(3)

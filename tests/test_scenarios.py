@@ -7,17 +7,34 @@ from dmocc.audit import audit
 from dmocc.grasp import OBJECTIVES
 from dmocc.scenario import available, load
 
-SCENARIOS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
+THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
+SCENARIOS = THESIS + ["allegro_pinch"]
 
 
-def test_bundled_scenarios_are_the_thesis_four():
+def test_bundled_scenarios_are_the_thesis_four_and_the_allegro_pinch():
     assert sorted(available()) == sorted(SCENARIOS)
+
+
+def test_the_allegro_pinch_touches_with_its_fingertip_spheres():
+    """The robot hand's problem: contacts on the fingertip links fixed to the distal bodies,
+    sphere surfaces from the URDF's collision geometry, and a kinematic closure posture with
+    the contact points on the spheres and the digit normals against the object's faces."""
+    problem = load("allegro_pinch").problem()
+    assert [s.kind for s in problem.surfaces] == ["sphere", "sphere"]
+    assert [s.radius for s in problem.surfaces] == [0.012, 0.012]
+    assert problem.contact_roles == ["finger", "thumb"]  # the thumb digit of the description
+    rho = problem.closure["rho"]
+    for c, surface in enumerate(problem.surfaces):
+        assert abs(np.linalg.norm(rho[c] - np.asarray(surface.centre)) - surface.radius) < 1e-8
+    q = problem.model.director_q(problem.closure["theta"])
+    normals = [np.asarray(problem._digit(q, c, rho[c])[1], float).ravel() for c in range(2)]
+    assert normals[0] @ [0, 0, 1.0] < -0.86 and normals[1] @ [0, 0, 1.0] > 0.86  # onto the top, the bottom face
 
 
 @pytest.mark.parametrize("name", ["tip_pinch_hard"] + [pytest.param(n, marks=pytest.mark.slow) for n in SCENARIOS[1:]])
 def test_scenario_is_feasible_from_its_default_guess(name, request):
-    """J0 from the scenario's default guess; the tip pinch in the default run, the other three
-    in the slow set (where their full studies run too)."""
+    """J0 from the scenario's default guess; the tip pinch in the default run, the others in
+    the slow set (where the thesis' full studies run too)."""
     if name == "tip_pinch_hard":  # solved once per session
         problem, sol = request.getfixturevalue("tip_pinch_j0")
     else:
@@ -55,7 +72,7 @@ def test_scenario_errors_name_the_key(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", THESIS)
 def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     from dmocc.study import run_study
 

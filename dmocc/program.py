@@ -135,7 +135,7 @@ class _IterationStatus(ca.Callback):
         f = float(arg[ca.nlpsol_out().index("f")])
         self._line = (f"{self.label}: iteration {self._iteration:4d}  objective {f:11.4e}  "
                       f"violation {viol:8.1e}  {now - self._t0:6.1f} s")
-        if now - self._shown >= (0.2 if self._tty else 10.0):
+        if now - self._shown >= (0.2 if self._tty else 5.0):
             self._show()
             self._shown = now
         self._iteration += 1
@@ -410,7 +410,7 @@ class MathematicalProgram:
 
         ``verbose`` prints the solver's own log; ``progress`` (a label, IPOPT only) a live
         status line on stderr instead: iteration, objective, largest constraint violation and
-        the time so far (rewritten in place on a terminal, a line every 10 s otherwise).
+        the time so far (rewritten in place on a terminal, a line every 5 s otherwise).
 
         ``initial_duals = (lam_x, lam_g)``, the bound and constraint multipliers of an earlier
         result (``result.lam_x, result.lam_g``), start the solver from them too; IPOPT then

@@ -103,7 +103,7 @@ def test_the_solvers_run_casadis_blas_on_one_thread():
 
 def test_the_status_line_reports_each_solve_and_changes_nothing(capsys):
     """With ``progress``, IPOPT's iterations become status lines on stderr (off a terminal:
-    the first, one every 10 s, the last), ending with its final iteration, objective and a
+    the first, one every 5 s, the last), ending with its final iteration, objective and a
     violation below the tolerance; the result is the same as without, and ``verbose`` or no
     label prints no status line."""
     prog, x, _ = _projection_program()

@@ -41,9 +41,10 @@ divisions = 6
 KINDS = {"grasp": (GRASP_STUDY, [f"{i:04d}-tip_pinch_hard-{o}" for i in range(2) for o in ("J0", "J1")]),
          "thumb": (THUMB_STUDY, [f"{i:04d}-base" for i in range(6)])}
 KIND_PARAMS = ["thumb", pytest.param("grasp", marks=pytest.mark.slow)]
-# thumb tasks of about 13 s (1 s at 6 divisions), so that a Ctrl-C finds them in flight
-THUMB_LONG = THUMB_STUDY.replace("divisions = 6", "divisions = 10").replace("[78.0, 83.0, 88.0]", "[78.0, 88.0]")
-INTERRUPTED = {"grasp": KINDS["grasp"], "thumb": (THUMB_LONG, [f"{i:04d}-base" for i in range(4)])}
+# six thumb tasks of about 13 s (1 s at 6 divisions), about 40 s on two workers, so that a
+# Ctrl-C finds them in flight even when the second run's start is slow
+THUMB_LONG = THUMB_STUDY.replace("divisions = 6", "divisions = 10")
+INTERRUPTED = {"grasp": KINDS["grasp"], "thumb": (THUMB_LONG, [f"{i:04d}-base" for i in range(6)])}
 
 
 def _catalogue(path):
@@ -136,7 +137,7 @@ def interrupted(request, tmp_path_factory):
     deadline = time.time() + 120
     while time.time() < deadline and not (out / "study.json").exists():  # the run holds the folder
         time.sleep(0.05)
-    time.sleep(3.0)  # its workers are into their first tasks (13 s each, or OCP solves)
+    time.sleep(1.0)  # its workers are into their first tasks (13 s each, or OCP solves)
     t0 = time.time()
     second = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     second_time = time.time() - t0
@@ -154,7 +155,7 @@ def interrupted(request, tmp_path_factory):
 
 def test_ctrl_c_stops_a_study_within_seconds_and_leaves_no_partial_task(interrupted):
     r = interrupted
-    assert len(r["after"]) < r["total"], "the study was interrupted before its end"
+    assert len(r["after"]) < r["total"], f"the study ended before the Ctrl-C (second run: {r['second_time']:.1f} s)"
     assert r["code"] == 130 and r["stop_time"] < 10, (r["code"], r["stop_time"])
     assert "Traceback" not in r["stderr"] and "the same command resumes the study" in r["stderr"]
     assert all(r["after"].values()), r["after"]  # every task folder left behind is complete

@@ -8,10 +8,10 @@ from dmocc.grasp import OBJECTIVES
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
-SCENARIOS = THESIS + ["allegro_pinch"]
+SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod"]
 
 
-def test_bundled_scenarios_are_the_thesis_four_and_the_allegro_pinch():
+def test_bundled_scenarios_are_the_thesis_four_and_the_allegro_grasps():
     assert sorted(available()) == sorted(SCENARIOS)
 
 
@@ -95,3 +95,21 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
         report = audit(GraspSolution.load(tmp_path / objective))
         assert report.check("penetration").passed and report.check("contact patch penetration").passed, \
             (objective, report.summary())
+
+
+@pytest.mark.slow
+def test_the_allegro_tripod_holds_the_ball_in_force_closure():
+    """Three fingertip spheres around a ball: J0 from the default guess, then J2 warm-started;
+    at the closure node the contacts resist every wrench (quality.force_closure, an LP)."""
+    problem = load("allegro_tripod").problem()
+    j0 = problem.solve("J0")
+    assert j0.success and j0.max_violation <= 1e-8, j0.summary()
+    j2 = problem.solve("J2", initial_guess=j0)
+    assert j2.success and j2.max_violation <= 1e-8, j2.summary()
+    for sol in (j0, j2):
+        quality = problem.quality_at_closure(sol)
+        assert quality["force_closure"] == 1.0 and quality["epsilon_L1"] > 0.0, quality
+        report = audit(sol, problem.model)
+        for check in ("penetration", "contact patch penetration", "friction cone (object normal)",
+                      "friction cone (digit normal)"):
+            assert report.check(check).passed, report.summary()

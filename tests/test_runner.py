@@ -133,7 +133,10 @@ def interrupted(request, tmp_path_factory):
     study_file.write_text(text)
     out = tmp_path_factory.mktemp("interrupted")
     cmd = [sys.executable, "-m", "dmocc.cli", "run-study", str(study_file), "--out", str(out), "--workers", "2"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # SIGINT as at a terminal even when the tests run in a background job (whose children
+    # inherit an ignored SIGINT, which Python then keeps)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and not (out / "study.json").exists():  # the run holds the folder
         time.sleep(0.05)
@@ -221,7 +224,7 @@ def test_progress_names_the_running_tasks(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "HEARTBEAT", 0.5)
     study_file = tmp_path / "study.toml"
-    study_file.write_text(THUMB_LONG.replace("[78.0, 88.0]", "[78.0]").replace("[0.006, 0.0103]", "[0.006]"))
+    study_file.write_text(THUMB_LONG.replace("[78.0, 83.0, 88.0]", "[78.0]").replace("[0.006, 0.0103]", "[0.006]"))
     lines = []
     run_study(study_file, tmp_path / "out", workers=1, echo=lines.append)
     beats = [line for line in lines if "running 0000-base (" in line]

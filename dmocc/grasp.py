@@ -212,8 +212,11 @@ class GraspProblem:
         # what the OCP knows of the hand beyond its URDF: joint roles, couplings, torque bounds
         self.description = load_description(model)
         roles = self.description.roles
-        thumb_links = set(self.description.digits.get("thumb", ()))
-        self.contact_roles = [c.role or ("thumb" if c.body in thumb_links else "finger") for c in sc.contacts]
+        # a contact's role (eq. 4.39) unless the scenario gives it: "thumb" on a body that a
+        # joint of the description's thumb group moves
+        moved_by = {b.index: model.pin_model.names[b.pin_joint] for b in model.bodies}
+        self.contact_roles = [c.role or ("thumb" if roles.get(moved_by[model.body(c.body).index]) == "thumb"
+                                         else "finger") for c in sc.contacts]
         self.torque_bounds = joint_torque_bounds(sc, self.description, self.joint_names)
         self.lower = model.pin_model.lowerPositionLimit.copy()
         self.upper = model.pin_model.upperPositionLimit.copy()
@@ -454,9 +457,9 @@ class GraspProblem:
 
         The scenario's area ``lower <= rho <= upper`` (eq. 3.32) is kept for the axial
         coordinate and for radial bounds inside the radius. A radial bound at +-r or beyond
-        (about a sphere's centre, in every coordinate) is implied by the surface and is left out: at +-r it touches the circle, so where a
-        contact point reaches it (the pulp's centre, y = -r) its gradient is parallel to the
-        digit surface row's, the active constraints are linearly dependent and the
+        (on a sphere: +-r about its centre, in every coordinate) is implied by the surface and
+        is left out: at +-r it touches the surface, so where a contact point reaches it (the
+        pulp's centre, y = -r) its gradient is parallel to the digit surface row's, the active constraints are linearly dependent and the
         multipliers of the two are not determined. With those bounds the four studies took
         2807 IPOPT iterations, without them 1869 (the lateral pinch's J4 1112 against 400;
         docs/chapter5_report.md)."""
@@ -467,15 +470,14 @@ class GraspProblem:
         for c, surface in enumerate(self.surfaces):
             implied = surface.radius * (1.0 - 1e-9)
             middle = (lo[c] + hi[c]) / 2
+            guess[c] = surface.point_towards(middle)
             if surface.kind == "cylinder":
                 lo_var[c, :2] = np.where(lo[c, :2] <= -implied, -np.inf, lo[c, :2])
                 hi_var[c, :2] = np.where(hi[c, :2] >= implied, np.inf, hi[c, :2])
-                guess[c] = surface.point_towards(middle, middle[2])
             else:
                 centre = np.asarray(surface.centre)
                 lo_var[c] = np.where(lo[c] <= centre - implied, -np.inf, lo[c])
                 hi_var[c] = np.where(hi[c] >= centre + implied, np.inf, hi[c])
-                guess[c] = surface.point_towards(middle - centre)
         rho = prog.new_variables("rho", (self.nc, 3), lo_var, hi_var, guess)
         rho_o = prog.new_variables("rho_obj", (self.nc, 3), -1.0, 1.0, 0.0)
         return rho, rho_o

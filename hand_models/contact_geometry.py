@@ -68,12 +68,12 @@ class CylinderSurface:
         """The outward unit normal at the surface point ``rho`` (world; eq. 4.38)."""
         return (rho[0] * q_body[3:6] + rho[1] * q_body[6:9]) / self.radius
 
-    def point_towards(self, direction: np.ndarray, axial: float) -> np.ndarray:
-        """The surface point whose normal has the radial part of ``direction`` (director
-        coefficients; ``-d2`` if it has none) at the axial coefficient ``axial``."""
-        radial = np.asarray(direction[:2], float)
+    def point_towards(self, target: np.ndarray) -> np.ndarray:
+        """The surface point nearest the point ``target`` (director coefficients; the pulp,
+        ``-d2``, if ``target`` is on the axis)."""
+        radial = np.asarray(target[:2], float)
         radial = radial if np.linalg.norm(radial) > 1e-9 else np.array([0.0, -1.0])
-        return np.array([*(self.radius * radial / np.linalg.norm(radial)), axial])
+        return np.array([*(self.radius * radial / np.linalg.norm(radial)), target[2]])
 
 
 @dataclass(frozen=True)
@@ -95,10 +95,10 @@ class SphereSurface:
         return ((rho[0] - c[0]) * q_body[3:6] + (rho[1] - c[1]) * q_body[6:9]
                 + (rho[2] - c[2]) * q_body[9:12]) / self.radius
 
-    def point_towards(self, direction: np.ndarray, axial: float | None = None) -> np.ndarray:
-        """The surface point whose normal is ``direction`` (director coefficients; ``-d2``
-        if it is zero)."""
-        d = np.asarray(direction, float)
+    def point_towards(self, target: np.ndarray) -> np.ndarray:
+        """The surface point nearest the point ``target`` (director coefficients; towards
+        ``-d2`` if ``target`` is the centre)."""
+        d = np.asarray(target, float) - np.asarray(self.centre)
         d = d if np.linalg.norm(d) > 1e-9 else np.array([0.0, -1.0, 0.0])
         return np.asarray(self.centre) + self.radius * d / np.linalg.norm(d)
 

@@ -22,7 +22,7 @@ def test_the_allegro_pinch_touches_with_its_fingertip_spheres():
     problem = load("allegro_pinch").problem()
     assert [s.kind for s in problem.surfaces] == ["sphere", "sphere"]
     assert [s.radius for s in problem.surfaces] == [0.012, 0.012]
-    assert problem.contact_roles == ["finger", "thumb"]  # the thumb digit of the description
+    assert problem.contact_roles == ["finger", "thumb"]  # link_15.0 is moved by a joint of the thumb group
     rho = problem.closure["rho"]
     for c, surface in enumerate(problem.surfaces):
         assert abs(np.linalg.norm(rho[c] - np.asarray(surface.centre)) - surface.radius) < 1e-8

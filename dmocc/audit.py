@@ -10,14 +10,16 @@ check                    what it measures (limit in :data:`LIMITS`)
 joint step               the largest joint angle change in one time step (rad)
 object step              the largest object rotation in one time step (rad, scipy's SO(3))
 inverse dynamics median  Pinocchio's RNEA on a cubic spline through the nodes (clamped: rest
-inverse dynamics max     to rest), at the nodes and the interval midpoints, against
-                         the torques the solution applies (with the contact forces'
+inverse dynamics max     to rest), at the nodes and the interval midpoints, plus the joint
+                         damping ``D theta_dot`` of the spline, against the torques the
+                         solution applies (with the contact forces'
                          Jacobian-transpose terms from Pinocchio's Jacobians in manipulation),
                          per joint normalised by the larger of its torque range in the phase
                          and 1 % of its torque bound: the median and the largest error
 replay                   the reaching phase replayed open loop from rest: Pinocchio's ABA
                          with scipy's DOP853 (rtol 1e-10), the torques as the discretisation
-                         applies them; the largest joint error at the closure node (rad;
+                         applies them less the joint damping ``D theta_dot`` (the damping the
+                         solution file records); the largest joint error at the closure node (rad;
                          25 % and 50 % of the phase are reported too)
 torque oscillation       the grid-scale part of the torques: the largest
                          ``|tau_n - (tau_n-1 + tau_n+1)/2|`` within each phase over the joint's range
@@ -160,6 +162,7 @@ class _Motion:
     torsional_friction: float
     edge_margins: np.ndarray  # (n_c,) m
     soft: bool
+    damping: np.ndarray  # (nu,) N m s/rad, the passive joint damping the solution was solved with
 
 
 def _object_inertia(spec: dict) -> tuple[np.ndarray, float]:
@@ -219,7 +222,9 @@ def _motion(solution, model=None) -> _Motion:
                    inertia=inertia, size=size, support=int(info.get("support_steps", 1)),
                    object_spec=dict(info["object"]), friction=float(info["friction"]),
                    torsional_friction=float(info.get("torsional_friction", 0.0)),
-                   edge_margins=np.asarray(info.get("edge_margins", np.zeros(nc)), float), soft=rows == 4)
+                   edge_margins=np.asarray(info.get("edge_margins", np.zeros(nc)), float), soft=rows == 4,
+                   # files written before the joint damping (2026-12-18 and earlier) were solved without it
+                   damping=np.asarray(info.get("joint_damping", np.zeros(model.nu)), float))
 
 
 def _rotation(q12: np.ndarray) -> np.ndarray:
@@ -327,7 +332,7 @@ def inverse_dynamics_errors(m: _Motion) -> tuple[np.ndarray, np.ndarray, np.ndar
     phase = np.array([s[2] for s in samples])
     errors = np.empty((len(samples), model.nv))
     for i, (t, applied, _, acc) in enumerate(samples):
-        rnea = pin.rnea(model, data, spline(t), spline(t, 1), acc)
+        rnea = pin.rnea(model, data, spline(t), spline(t, 1), acc) + m.damping * spline(t, 1)
         errors[i] = rnea - applied
     scale = np.empty_like(errors)
     for p in (0, 1):
@@ -369,9 +374,10 @@ def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.nd
     nv = model.nv
     t_k = m.t[m.nk]
     spline = _Spline(m)
+    damp = m.damping
 
     def rhs(t, x):
-        return np.concatenate([x[nv:], pin.aba(model, data, x[:nv], x[nv:], _torque_at(m, t))])
+        return np.concatenate([x[nv:], pin.aba(model, data, x[:nv], x[nv:], _torque_at(m, t) - damp * x[nv:])])
 
     x = np.concatenate([m.theta[0], np.zeros(nv)])
     targets = sorted(f * t_k for f in fractions)
@@ -379,10 +385,12 @@ def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.nd
     for n in range(m.nk):
         a, b = m.t[n], m.t[n + 1]
         inside = [min(t, b) for t in targets if a < t <= b + 1e-12]
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=1e-10, atol=1e-12,
-                        t_eval=inside if inside else None)
-        for t, col in zip(inside, sol.y.T[:len(inside)]):
-            states[t] = col[:nv]
+        # dense output at the targets; sol.y[:, -1] is then the state at the interval's end (with
+        # t_eval it was the last target's, and a target inside an interval restarted the replay
+        # from there: 4 deg at closure for a 30-node reach whose quarter falls between nodes)
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=bool(inside))
+        for t in inside:
+            states[t] = sol.sol(t)[:nv]
         x = sol.y[:, -1]
     out = {}
     for f in fractions:

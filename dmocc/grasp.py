@@ -59,7 +59,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from dmocc.lagrangian import internal_constraints, object_mechanics, rigid_body_null_space
+from dmocc.lagrangian import damping_velocity, internal_constraints, object_mechanics, rigid_body_null_space
 from dmocc.program import GuessMismatch, MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
@@ -85,6 +85,14 @@ OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
 # and kinked at lift-off in the box grasps (palmar J2: RNEA 17 % of its range off at closure,
 # oscillation 0.16); at 1e-1 (with six support steps) 6 % and 0.095.
 SMOOTHING = 1e-1
+# Two more parts of the torque smoothing, measured with joint damping at 30 + 30 nodes (the
+# palmar pinch's J0 and J2): the torques' second differences weighted 100 times their rate
+# (without: torque oscillation 0.12-0.13 of the forearm's range, RNEA max 0.13; weight 10:
+# 0.09 and 0.09; 100: 0.07 and 0.07), and the start torque's distance from gravity's weighted
+# 100 times one step of the rate (weight 1: RNEA errors of 0.37-0.77 of a range at t = h/2 in
+# the tip pinch; as a hard equality IPOPT stalled, as in the fourth pass of the audit notes).
+CURVATURE = 100.0
+START_EQUILIBRIUM = 100.0
 # the scenario's [torque_bounds] key of each joint role of the hand description
 _BOUND_KEYS = {"base": "forearm", "arm": "forearm", "wrist": "wrist", "thumb": "thumb", "finger": "fingers"}
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
@@ -230,6 +238,7 @@ class GraspProblem:
         self.q_obj_start = self.obj.director_q(self.closure["object_position"], self.obj_rotation)
         self.theta_start = self._start_posture()
         self.torque_scale = self._torque_scale()
+        self.damping = np.array([self.description.damping[n] for n in self.joint_names])
         self._build()
         self.build_time = time.perf_counter() - t0
         self.solver_build_time: dict[str, float] = {}
@@ -659,14 +668,20 @@ class GraspProblem:
         o_obj = ca.SX.sym("o_obj", self.nc, 3) if self.rows == 4 else ca.SX(self.nc, 0)
         qo = ca.SX.sym("qo", 12)
         contact = (lam, rho, rho_o, o_obj, qo)
+        # passive joint damping, per unit time of the node (the DEL rows are divided by it); at
+        # the ends half a node, the hand at rest before the start and after the end
+        D = ca.DM(self.damping)
+        damp = D * damping_velocity(th_p, th, th_n, h_p, h)
+        damp_start = 0.5 * D * damping_velocity(th, th, th_n, h, h)
+        damp_end = 0.5 * D * damping_velocity(th_p, th, th, h, h)
         return {
             "del_free": ca.Function("hand_del_free", [th_p, th, th_n, tau, h_p, h],
-                                    [F["del_free"](q_p, q, q_n, P, tau, h_p, h)]),
+                                    [F["del_free"](q_p, q, q_n, P, tau, h_p, h) - damp]),
             "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau, h_p, h, *contact],
-                                       [F["del_contact"](q_p, q, q_n, P, tau, h_p, h, *contact)]),
-            "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h)]),
+                                       [F["del_contact"](q_p, q, q_n, P, tau, h_p, h, *contact) - damp]),
+            "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h) - damp_start]),
             "final": ca.Function("hand_final", [th_p, th, tau, h, *contact],
-                                 [F["final"](q_p, q, P, tau, h, *contact)]),
+                                 [F["final"](q_p, q, P, tau, h, *contact) - damp_end]),
             "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
                                    [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
@@ -821,6 +836,7 @@ class GraspProblem:
         # point moves at most j * landing_step in the j-th step before closure (a deceleration of
         # at most landing_step per step^2 onto the object, instead of a stop within one step while
         # the support holds the object)
+        self._event_ramps(prog, theta, qo)
         for j in range(1, min(sc.landing_steps, k) + 1):
             add_call(E["landing"], -np.inf, (j * sc.landing_step) ** 2, args=(th(k - j), th(k - j + 1), rho),
                      group="landing", label=f"step {k - j}")
@@ -889,6 +905,15 @@ class GraspProblem:
         rate_tau = 0
         for n in range(N):
             rate_tau += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / self.torque_scale.reshape(1, -1)) / dt(n)
+        # the torques' second differences (their grid-scale curvature, which the audit's torque
+        # oscillation measures) weigh CURVATURE times the rate, and the start torque is drawn to
+        # gravity's at the start posture (the hand held still before t = 0; with damping a start
+        # torque off it sets the joints moving within I / D, faster than any step)
+        scale = self.torque_scale.reshape(1, -1)
+        for n in range(1, N):
+            rate_tau += CURVATURE * 0.5 * ca.sumsqr((tau[n + 1, :] - 2 * tau[n, :] + tau[n - 1, :]) / scale) / dt(n)
+        g_start = pin.computeGeneralizedGravity(model.pin_model, model.pin_model.createData(), self.theta_start)
+        rate_tau += START_EQUILIBRIUM * 0.5 * ca.sumsqr((tau[0, :] - g_start.reshape(1, -1)) / scale) / dt(0)
         weight = self.obj.mass * float(np.linalg.norm(model.gravity))
         lam_scale = np.tile([weight] * 3 + [weight * sc.torsional_friction] * (self.rows - 3), nc)
         rate_lam = 0
@@ -901,6 +926,36 @@ class GraspProblem:
         x_all = prog._syms(prog._vars)
         self.objective_function = ca.Function("objectives", [x_all], [ca.vertcat(j1, j2, j3, j4)])
         self.smoothing_function = ca.Function("smoothing", [x_all], [ca.vertcat(rate_tau, rate_lam)])
+
+    def _event_ramps(self, prog, theta, qo) -> None:
+        """The hand at rest at its events, with a continuous acceleration: over the
+        ``ramp_steps`` steps after the start and after the lift-off, and before the closure and
+        before the end, every joint turns by at most ``j^2 ramp_step`` in the j-th step from the
+        event, and at the lift-off the object's centre moves by at most ``j^2 lift_off_step``.
+
+        A hand reaching to grasp slows down onto the object and starts a lift from rest; on the
+        grid the same bounds keep the velocity kinks out of the events: the damped digits that
+        arrived at 0.2-0.4 rad/s and stopped within the closure step, the forearm that stopped
+        there and started within one step at the lift-off, and the joints still moving at the
+        last step, were 0.13-0.21 of a torque range off the RNEA of a spline through the nodes
+        (palmar and lateral pinch, 30 + 30 nodes)."""
+        sc, k, N, S = self.scenario, self.nk, self.N, self.support
+        L = sc.ramp_steps
+        if L == 0:
+            return
+        ramp = np.radians(sc.ramp_step)
+        # (first step, direction): after the start, before the closure, after the lift-off, before the end
+        events = (("start", 0, 1), ("closure", k - 1, -1), ("lift-off", k + S, 1), ("end", N - 1, -1))
+        for name, first, direction in events:
+            for j in range(1, L + 1):
+                n = first + direction * (j - 1)
+                bound = j * j * ramp
+                prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -bound, bound, group=f"rest at the {name}",
+                                    label=f"step {n}")
+        for j in range(1, L + 1):
+            n = k + S + j - 1
+            prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (j * j * sc.lift_off_step) ** 2,
+                                group="lift-off", label=f"step {n}")
 
     def _potential_gradient(self) -> np.ndarray:
         """Gradient of the gravity potential in director coordinates (constant)."""

@@ -21,6 +21,11 @@ with ``q_n+1 = Fd(u_n+1, q_n)`` in forward simulation or ``q_n+1`` given by
 the optimiser. The discrete Legendre transforms give the momenta at the ends:
 ``p_0 = -D1 Ld(q_0, q_1) - f-_0`` and ``p_N = D2 Ld(q_N-1, q_N) + f+_N-1``.
 
+Passive joint damping ``-D theta_dot`` (the URDF's ``<dynamics damping>``) is a discrete
+force of the Lagrange-d'Alembert principle (eq. 4.30 with a dissipative force); at node
+``n`` it acts over the node's time ``(dt_n-1 + dt_n) / 2`` with the velocity of
+:func:`damping_velocity`.
+
 All functions take ``dt`` as an input, so a phase duration can be an unknown.
 """
 
@@ -32,6 +37,27 @@ import casadi as ca
 import numpy as np
 
 FORCE_SPLITS = ("symmetric", "left")
+
+
+# The damping velocity at a node leans towards the step after it: v_n = (1/2 + e) s_n +
+# (1/2 - e) s_n-1 with the step velocities s_n = (theta_n+1 - theta_n) / dt_n. The light
+# phalanges are overdamped at the grid's steps (I / D about 2e-5 s against 17 ms): for a stiff
+# mode one step multiplies s by (1 - delta (1 - 2e)) / (1 + delta (1 + 2e)) with delta = D dt /
+# (2 I) of several hundred, which tends to -(1 - 2e) / (1 + 2e). The centred velocity (e = 0)
+# leaves that alternating mode undamped (the thumb's step velocities zigzagged by 0.02 rad/s
+# through the whole manipulation, 10 % of the audit's torque floor); e = 0.25 divides it by 3
+# per step at a first-order error e dt D theta_ddot. Measured on the tip pinch's J0 (20 + 20
+# nodes, the start torque held near gravity's): the audit's largest RNEA error was 0.46 of a
+# torque range with e = 0.1, 0.14 with 0.25 and 0.16 with 0.5 (the step after the node alone).
+DAMPING_OFF_CENTRE = 0.25
+
+
+def damping_velocity(theta_prev, theta, theta_next, dt_prev, dt):
+    """The joint velocity at which the damping acts at a node (the off-centred mean of the two
+    step velocities, :data:`DAMPING_OFF_CENTRE`). At a node at rest before it (the start) pass
+    ``theta_prev = theta``; at rest after it (the end) ``theta_next = theta``."""
+    e = DAMPING_OFF_CENTRE
+    return (0.5 + e) * (theta_next - theta) / dt + (0.5 - e) * (theta - theta_prev) / dt_prev
 
 
 def _check_split(force_split: str) -> None:

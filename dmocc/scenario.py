@@ -22,31 +22,51 @@ from dmocc.schema import SchemaError, validate_scenario
 from hand_models.schema import read_toml
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+# The per-step bounds below are for the default grid, 30 + 30 nodes: steps of 16.7 ms at the
+# thesis' longest phases (0.5 s). On 2026-12-18 the grid had 20 + 20 nodes (25 ms) and the
+# bounds were 9 deg, 3 deg, 1 deg, 6 support steps, 0.5 mm over 3 landing steps: the same
+# velocities, accelerations, jerks and times (``THESIS_GRID_STEPS`` keeps them for the thesis
+# grid). With the hand's joint damping the 20-node grid could not resolve the damping torques
+# (audit RNEA max 0.13-0.21 of a torque range; 0.07-0.09 at 30 + 30, docs/2026-12-18-physical-audit.md).
+#
 # deg: the largest rotation of a joint or the object in one time step unless a scenario says
-# otherwise (``max_step_rotation``); dmocc.audit's limit is 10 deg, and IPOPT meets a bound to
-# its tolerance only, so the bound sits below it
-MAX_STEP_ROTATION = 9.0
+# otherwise (``max_step_rotation``); dmocc.audit's limit is 10 deg
+MAX_STEP_ROTATION = 6.0
 # deg per step: the largest change of a joint's (or the object's) rotation per step from one
-# step to the next (``max_step_acceleration``), a third of the step bound: a velocity change is
-# spread over at least three steps, so the grid resolves the accelerations too (at the closure
-# node without it, the digits' joints went from -1 to +9 deg per step in one step)
-MAX_STEP_ACCELERATION = 3.0
+# step to the next (``max_step_acceleration``): a velocity change is spread over several steps,
+# so the grid resolves the accelerations too (at the closure node without it, the digits'
+# joints went from -1 to +9 deg per step in one step)
+MAX_STEP_ACCELERATION = 3.0 * (2.0 / 3.0) ** 2
 # deg per step: the largest change of a joint's acceleration per step (``max_step_jerk``,
-# third differences), a third of the acceleration bound
-MAX_STEP_JERK = 1.0
+# third differences)
+MAX_STEP_JERK = 1.0 * (2.0 / 3.0) ** 3
 # manipulation steps the object stays on its support while the contact forces build up
-# (``support_steps``): 6 steps, 0.15 s at the default grid's longest steps. Grip and load forces
+# (``support_steps``): 9 steps, 0.15 s at the default grid's longest steps. Grip and load forces
 # rise before the object lifts off (the loading phase of a precision grip, Johansson & Westling,
 # Exp Brain Res 56, 1984); with one step the forces jumped from zero to the lift in two steps,
-# and the thumb's acceleration with them (RNEA 30 % off at the closure node); with four the
+# and the thumb's acceleration with them (RNEA 30 % off at the closure node); with 0.1 s the
 # forearm's torque still kinked at lift-off in the box grasps (oscillation 0.10-0.16 of its range)
-SUPPORT_STEPS = 6
+SUPPORT_STEPS = 9
 # m per step: how far a contact point may move in the last reaching step (twice that in the
-# one before, three times before that: ``landing_step``). The contacts close at zero force and
-# the support holds the object still, so a contact point that arrived at speed stopped within
-# one step: the thumb's joints then decelerated in one step (RNEA 12 % off at the closure node).
-# 0.5 mm at the default 25 ms steps: 2 cm/s onto the object (assumed)
-LANDING_STEP = 0.5e-3
+# one before, and so on over ``landing_steps``: ``landing_step``). The contacts close at zero
+# force and the support holds the object still, so a contact point that arrived at speed
+# stopped within one step: the thumb's joints then decelerated in one step (RNEA 12 % off at the
+# closure node). 0.22 mm at the default 16.7 ms steps: 1.3 cm/s onto the object (assumed)
+LANDING_STEP = 0.5e-3 * (2.0 / 3.0) ** 2
+LANDING_STEPS = 4
+# The hand at rest at its events (``dmocc.grasp.GraspProblem._event_ramps``): over RAMP_STEPS
+# steps after the start and the lift-off and before the closure and the end, the j-th step from
+# the event turns every joint by at most j^2 RAMP_STEP deg (0.32 deg, 0.33 rad/s, in the fourth)
+# and moves the object by at most j^2 LIFT_OFF_STEP m at the lift-off (0.8 mm, 5 cm/s, in the
+# fourth); assumed, the smallest that removed the velocity kinks at the events (RNEA max
+# 0.13-0.21 of a torque range there without them)
+RAMP_STEPS = 4
+RAMP_STEP = 0.02
+LIFT_OFF_STEP = 0.05e-3
+# the per-step bounds of the thesis grid (``--grid thesis``): those of the 20-node grid under
+# which it was measured before the damping, and no event ramps
+THESIS_GRID_STEPS = {"max_step_rotation": 9.0, "max_step_acceleration": 3.0, "max_step_jerk": 1.0,
+                     "support_steps": 6, "landing_step": 0.5e-3, "landing_steps": 3, "ramp_steps": 0}
 # m: contact points on a box face or a cylinder's side keep this far from its edges
 # (``edge_margin``), so that the face's normal is the contact's and a digit's pad does not hang
 # over an edge (assumed). 3 mm left no posture of the palmar pinch whose middle phalanx (1 mm
@@ -90,7 +110,10 @@ class Scenario:
     max_step_jerk: float = MAX_STEP_JERK
     support_steps: int = SUPPORT_STEPS
     landing_step: float = LANDING_STEP
-    landing_steps: int = 3  # reaching steps before closure over which the contact points decelerate
+    landing_steps: int = LANDING_STEPS  # reaching steps before closure over which the contact points decelerate
+    ramp_steps: int = RAMP_STEPS
+    ramp_step: float = RAMP_STEP
+    lift_off_step: float = LIFT_OFF_STEP
     edge_margin: float = EDGE_MARGIN
     thesis_nodes: tuple[int, int] | None = None
     source: str = ""
@@ -117,7 +140,7 @@ class Scenario:
         if self.thesis_nodes is None:
             raise ValueError(f"scenario {self.source or self.name}: no 'thesis_nodes' for --grid thesis")
         n_k, n_m = self.thesis_nodes
-        return with_values(self, {"nodes_reaching": n_k, "nodes_manipulation": n_m})
+        return with_values(self, {**THESIS_GRID_STEPS, "nodes_reaching": n_k, "nodes_manipulation": n_m})
 
     def with_hand(self, hand: str) -> "Scenario":
         """The same task with another hand model: a bundled name, or a URDF path relative to
@@ -182,13 +205,23 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         value = getattr(v, key)
         return default if value is None else value
 
-    support, landing = given("support_steps", SUPPORT_STEPS), given("landing_steps", 3)
+    support, landing = given("support_steps", SUPPORT_STEPS), given("landing_steps", LANDING_STEPS)
+    ramps = given("ramp_steps", RAMP_STEPS)
+
+    def default(key):
+        return "" if getattr(v, key) is not None else " (the default)"
+
     if support > v.nodes_manipulation - 2:
-        raise SchemaError(f"scenario {source}: support_steps = {support}{'' if v.support_steps else ' (the default)'}"
+        raise SchemaError(f"scenario {source}: support_steps = {support}{default('support_steps')}"
                           f": must be at most nodes_manipulation - 2 = {v.nodes_manipulation - 2}")
     if landing >= v.nodes_reaching:
-        raise SchemaError(f"scenario {source}: landing_steps = {landing}{'' if v.landing_steps else ' (the default)'}"
+        raise SchemaError(f"scenario {source}: landing_steps = {landing}{default('landing_steps')}"
                           f": must be below nodes_reaching = {v.nodes_reaching}")
+    if 2 * ramps > v.nodes_reaching or support + 2 * ramps > v.nodes_manipulation:
+        raise SchemaError(f"scenario {source}: ramp_steps = {ramps}{default('ramp_steps')}: the ramps after the "
+                          f"start and before the closure need 2 x {ramps} <= nodes_reaching = {v.nodes_reaching}, and "
+                          f"the support, the ramps after the lift-off and before the end support_steps + 2 x "
+                          f"{ramps} <= nodes_manipulation = {v.nodes_manipulation}")
     return Scenario(
         name=v.name or Path(source).stem,
         description=v.description,
@@ -211,6 +244,9 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         support_steps=support,
         landing_step=float(given("landing_step", LANDING_STEP)),
         landing_steps=landing,
+        ramp_steps=ramps,
+        ramp_step=float(given("ramp_step", RAMP_STEP)),
+        lift_off_step=float(given("lift_off_step", LIFT_OFF_STEP)),
         edge_margin=float(given("edge_margin", EDGE_MARGIN)),
         thesis_nodes=tuple(v.thesis_nodes) if v.thesis_nodes else None,
         source=source,

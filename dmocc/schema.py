@@ -145,6 +145,9 @@ class ScenarioFile(_Table):
     support_steps: Annotated[int, Field(strict=True, ge=1)] | None = None
     landing_step: Positive | None = None
     landing_steps: Annotated[int, Field(strict=True, ge=1)] | None = None
+    ramp_steps: Annotated[int, Field(strict=True, ge=0)] | None = None
+    ramp_step: Positive | None = None
+    lift_off_step: Positive | None = None
     edge_margin: NonNegative | None = None
 
     @model_validator(mode="after")

@@ -77,7 +77,8 @@ class GraspSolution:
         if multipliers and np.asarray(multipliers["lam_x"]).size:
             sol.multipliers = {k: np.asarray(v, float) for k, v in multipliers.items()}
         sol.info = {"hand": problem.scenario.hand, "hand_source": problem.hand_source,
-                    "torque_bounds": problem.torque_bounds, "torques": problem.torques,
+                    "torque_bounds": problem.torque_bounds, "joint_damping": problem.damping,
+                    "torques": problem.torques,
                     "support_steps": problem.support,
                     "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,

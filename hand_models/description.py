@@ -11,7 +11,7 @@ the spirit of an SRDF::
     [[surfaces]]                    # contact surfaces: the link's URDF collision primitive
     link = "index_distal"
     kind = "cylinder"
-    [[groups]]                      # joints by role, torque bound default: URDF effort
+    [[groups]]                      # joints by role; torque bound and damping default: URDF effort, damping
     role = "finger"
     joints = ["index_mcp_flexion", "index_mcp_abduction", "index_pip", "index_dip"]
     [[couplings]]                   # joint = ratio * follows (thesis eq. 4.44: DIP = 2/3 PIP)
@@ -56,6 +56,7 @@ class HandDescription:
     surfaces: dict[str, str]                # link -> surface kind
     roles: dict[str, str]                   # joint -> role
     torque_bounds: dict[str, float]         # joint -> N m (the group's, else the URDF effort)
+    damping: dict[str, float]               # joint -> N m s/rad (the group's, else the URDF's)
     couplings: tuple[tuple[str, str, float], ...]  # (joint, follows, ratio)
     rest: dict[str, float]                  # joint -> rad, every moving joint
     comfortable: dict[str, float]           # joint -> rad, every moving joint
@@ -129,7 +130,7 @@ def _checked(spec: HandDescriptionFile, model: HandModel, path: Path) -> HandDes
             has = ", ".join(sorted(shapes[surface.link])) if surface.link in shapes else "no collision geometry"
             fail(f"surface on link {surface.link!r} is a {surface.kind}, but the link has {has}")
     moving = [m.names[j] for j in range(1, m.njoints) if m.joints[j].nv > 0]
-    roles, bounds = {}, {}
+    roles, bounds, damping = {}, {}, {}
     for group in spec.groups:
         for joint in group.joints:
             if joint not in moving:
@@ -139,6 +140,8 @@ def _checked(spec: HandDescriptionFile, model: HandModel, path: Path) -> HandDes
             j = m.getJointId(joint)
             bounds[joint] = (group.torque_bound if group.torque_bound is not None
                              else float(m.effortLimit[m.joints[j].idx_v]))
+            damping[joint] = (group.damping if group.damping is not None
+                              else float(m.damping[m.joints[j].idx_v]))
     missing = [j for j in moving if j not in roles]
     if missing:
         fail(f"joints without a role (groups): {', '.join(missing)}")
@@ -174,6 +177,7 @@ def _checked(spec: HandDescriptionFile, model: HandModel, path: Path) -> HandDes
         surfaces={s.link: s.kind for s in spec.surfaces},
         roles=dict(sorted(roles.items(), key=lambda kv: order[kv[0]])),
         torque_bounds=dict(sorted(bounds.items(), key=lambda kv: order[kv[0]])),
+        damping=dict(sorted(damping.items(), key=lambda kv: order[kv[0]])),
         couplings=tuple((c.joint, c.follows, c.ratio) for c in spec.couplings),
         rest=postures["rest"], comfortable=postures["comfortable"])
 

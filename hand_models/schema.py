@@ -220,11 +220,13 @@ class Surface(Table):
 
 class JointGroup(Table):
     """``[[groups]]``: joints (URDF names) of one role, with a torque bound (N m; default: each
-    joint's URDF ``effort``) that a scenario's ``[torque_bounds]`` may replace."""
+    joint's URDF ``effort``) that a scenario's ``[torque_bounds]`` may replace, and a passive
+    joint damping (N m s/rad; default: each joint's URDF ``<dynamics damping>``)."""
 
     role: Literal[ROLES]
     joints: Annotated[list[Name], Field(min_length=1)]
     torque_bound: Positive | None = None
+    damping: Annotated[float, Field(strict=False, allow_inf_nan=False, ge=0)] | None = None
 
 
 class Coupling(Table):

@@ -27,9 +27,11 @@ def _quintic(t, T):
             (60 * x - 180 * x**2 + 120 * x**3) / T**2)
 
 
-def _resolved_motion(nk: int = 40, nm: int = 10) -> GraspSolution:
+def _resolved_motion(nk: int = 40, nm: int = 10, damped: bool = False) -> GraspSolution:
+    """``damped``: the hand's joint damping (its URDF's) acts, and the torques carry ``D v``."""
     model = load_hand("two_finger")
     pm = model.pin_model
+    damping = pm.damping.copy() if damped else np.zeros(pm.nv)
     data = pm.createData()
     lo, hi = pm.lowerPositionLimit, pm.upperPositionLimit
     start, end = np.clip(np.zeros(pm.nq), lo, hi), lo + 0.6 * (hi - lo)
@@ -39,7 +41,7 @@ def _resolved_motion(nk: int = 40, nm: int = 10) -> GraspSolution:
         s, ds, dds = _quintic(tn, T_REACH)
         th, v, a = start + s * (end - start), ds * (end - start), dds * (end - start)
         theta.append(th)
-        tau.append(pin.rnea(pm, data, th, v, a))
+        tau.append(pin.rnea(pm, data, th, v, a) + damping * v)
     theta, tau = np.array(theta), np.array(tau)
     # the object: a cylinder whose centre is midway between the two contact points, on the digit
     # surfaces along each body's d1
@@ -67,7 +69,7 @@ def _resolved_motion(nk: int = 40, nm: int = 10) -> GraspSolution:
     info = {"hand_source": "two_finger", "N_k": nk, "N_m": nm, "n_c": 2, "contact_model": "hard",
             "contacts": list(BODIES), "torques": "nodal", "torque_bounds": np.ones(pm.nv).tolist(),
             "object": {"shape": "cylinder", "radius": 0.004, "half_length": 0.06, "mass": mass},
-            "friction": 0.7, "edge_margins": [0.002, 0.002]}
+            "friction": 0.7, "edge_margins": [0.002, 0.002], "joint_damping": damping.tolist()}
     variables = {"theta": theta, "tau": tau, "T": np.array([T_REACH, T_HOLD]),
                  "lam": forces.reshape(nm + 1, 6), "rho": rho}
     derived = {"t": t, "q_obj": q_obj, "contact_force": forces}
@@ -85,6 +87,17 @@ def test_a_resolved_motion_passes():
     assert report.check("inverse dynamics max").value < 0.3 * LIMITS["inverse dynamics max"]
     assert report.check("replay").value < 0.5 * LIMITS["replay"]
     assert report.check("object translation").value < 1e-9
+
+
+def test_a_damped_motion_passes_and_fails_without_its_damping():
+    """The hand's joint damping acts in the RNEA and the replay; 30 reaching nodes put a quarter
+    and a half of the reach between nodes (where the replay once restarted from its target)."""
+    sol = _resolved_motion(nk=30, damped=True)
+    report = audit(sol)
+    assert not _motion_failures(report), report.summary()
+    assert report.check("replay").value < 0.1 * LIMITS["replay"]  # 0.035 deg
+    sol.info["joint_damping"] = [0.0] * len(sol.info["joint_damping"])  # torques with D v, audited without it
+    assert {"inverse dynamics max", "replay"} <= set(audit(sol).failed)
 
 
 def test_a_checkerboard_in_the_torques_fails_and_is_named():

@@ -26,6 +26,9 @@ def test_every_bundled_hand_has_a_description_that_fits(name):
     assert set(d.surfaces) <= links and d.surfaces
     for joint, bound in d.torque_bounds.items():  # no group bound given: the URDF's effort
         assert bound == m.effortLimit[m.joints[m.getJointId(joint)].idx_v]
+    for joint, damping in d.damping.items():  # the URDF's <dynamics damping> unless the group gives one
+        urdf = m.damping[m.joints[m.getJointId(joint)].idx_v]
+        assert damping == (0.0 if name == "allegro" else urdf)
     for joint, value in d.comfortable.items():
         j = m.joints[m.getJointId(joint)]
         assert value == pytest.approx(0.5 * (m.lowerPositionLimit[j.idx_q] + m.upperPositionLimit[j.idx_q]))
@@ -38,7 +41,10 @@ def test_the_two_finger_description_is_the_thesis_hand():
     assert d.joints("arm", "wrist") == ["forearm_flexion", "forearm_pronation", "wrist_flexion", "wrist_deviation"]
     assert d.couplings == (("index_dip", "index_pip", 2.0 / 3.0),)  # thesis eq. 4.44
     assert d.surfaces["index_distal"] == "cylinder" and d.surfaces["palm"] == "box"
+    # passive joint damping of MS-Human-700's joint classes (hand_models/data/anatomy.toml)
+    assert [d.damping[j] for j in ("forearm_flexion", "wrist_flexion", "thumb_ip", "index_dip")] == [0.3, 0.1, 0.05, 0.05]
     allegro = load_description(load_hand("allegro"))
+    assert load_hand("allegro").pin_model.damping[0] == 3.0 and set(allegro.damping.values()) == {0.0}
     assert allegro.surfaces["link_3.0_tip"] == "sphere" and allegro.digits["thumb"][-1] == "link_15.0_tip"
 
 
@@ -65,6 +71,8 @@ BAD = [
     ("an unknown key", TWO.replace('role = "arm"', 'role = "arm"\ntorque = 3.0'),
      ["unknown key 'groups[0].torque' (did you mean 'groups[0].torque_bound'?)"]),
     ("an unknown role", TWO.replace('role = "arm"', 'role = "elbow"'), ["groups[0].role = 'elbow'"]),
+    ("a negative damping", TWO.replace('role = "arm"', 'role = "arm"\ndamping = -0.3'),
+     ["groups[0].damping = -0.3", "greater than or equal to 0"]),
     ("another hand", TWO.replace('hand = "two_finger_hand"', 'hand = "allegro_hand_right"'),
      ["hand = 'allegro_hand_right', but the URDF's robot is 'two_finger_hand'"]),
 ]

@@ -29,8 +29,8 @@ SCENARIOS = [
     ("NaN mass", TIP.replace("mass = 0.01 ", "mass = nan "), ["object.mass = nan", "finite"]),
     ("friction as a word", TIP.replace("friction = 0.7 ", 'friction = "high" '), ["friction = 'high'", "number"]),
     ("negative friction", TIP.replace("friction = 0.7 ", "friction = -0.1 "), ["friction = -0.1"]),
-    ("no reaching nodes", TIP.replace("nodes_reaching = 20 ", "nodes_reaching = 0 "), ["nodes_reaching = 0"]),
-    ("fractional nodes", TIP.replace("nodes_reaching = 20 ", "nodes_reaching = 20.5 "), ["nodes_reaching = 20.5"]),
+    ("no reaching nodes", TIP.replace("nodes_reaching = 30 ", "nodes_reaching = 0 "), ["nodes_reaching = 0"]),
+    ("fractional nodes", TIP.replace("nodes_reaching = 30 ", "nodes_reaching = 20.5 "), ["nodes_reaching = 20.5"]),
     ("reversed durations", TIP.replace("duration_bounds = [0.01, 0.5]", "duration_bounds = [0.5, 0.01]"),
      ["duration_bounds [0.5, 0.01]", "reversed"]),
     ("initial duration outside", TIP.replace("duration_initial = 0.1 ", "duration_initial = 0.9 "),
@@ -51,8 +51,10 @@ SCENARIOS = [
      ["torque_bounds.wrist = -5.0: must be greater than 0"]),
     ("angle beyond 180", TIP.replace("normal_angle = 140.0 ", "normal_angle = 240.0 "), ["task.normal_angle = 240.0"]),
     ("turn without axis", LATERAL.replace("turn_axis = [0.0, 0.0, 1.0]", ""), ["turn needs turn_axis"]),
-    ("support longer than the phase", TIP.replace("nodes_manipulation = 20 ", "nodes_manipulation = 6 "),
-     ["support_steps = 6 (the default)", "nodes_manipulation - 2 = 4"]),
+    ("support longer than the phase", TIP.replace("nodes_manipulation = 30 ", "nodes_manipulation = 6 "),
+     ["support_steps = 9 (the default)", "nodes_manipulation - 2 = 4"]),
+    ("event ramps longer than the reach", TIP.replace("nodes_reaching = 30 ", "nodes_reaching = 7 "),
+     ["ramp_steps = 4 (the default)", "nodes_reaching = 7"]),
     ("not TOML", TIP + "\n[[[", ["not a TOML file"]),
 ]
 
@@ -211,8 +213,8 @@ def test_a_guess_from_another_scenario_names_both(tip_pinch_j0, tmp_path, capsys
     code = main(["solve", "lateral_pinch", "--guess", str(tmp_path / "tip_J0"), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and not (tmp_path / "o" / "metadata.json").exists()
-    assert "from scenario tip_pinch_hard (N_k = 20, N_m = 20) does not fit scenario lateral_pinch" in err
-    assert "variable 'lam'" in err and "(21, 6)" in err
+    assert "from scenario tip_pinch_hard (N_k = 30, N_m = 30) does not fit scenario lateral_pinch" in err
+    assert "variable 'lam'" in err and "(31, 6)" in err
 
 
 def test_check_hand_with_no_samples_is_refused(capsys):

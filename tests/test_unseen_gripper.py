@@ -81,8 +81,8 @@ description = "the test gripper pinches a 40 mm ball between its fingertip spher
 hand = "test_gripper.urdf"
 contact_model = "hard"
 friction = 0.8
-nodes_reaching = 20
-nodes_manipulation = 20
+nodes_reaching = 30
+nodes_manipulation = 30
 duration_bounds = [0.01, 0.5]
 duration_initial = 0.1
 [object]

@@ -276,6 +276,7 @@
     <origin xyz="0.01666 -0.012 0.013724" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
     <axis xyz="0.979120131961 -0.203282481264 0"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
@@ -283,6 +284,7 @@
     <origin xyz="-0.000154073034401 -0.000742100395647 0.0106125300871" rpy="0 0 0"/>
     <axis xyz="0 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
@@ -290,6 +292,7 @@
     <origin xyz="0 0 0.03680664" rpy="0 0 0"/>
     <axis xyz="0.981627183448 0 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
@@ -297,6 +300,7 @@
     <origin xyz="0.000353797140977 -0.000353116932479 0.00182012850245" rpy="0 0 0"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
@@ -304,6 +308,7 @@
     <origin xyz="-0.000353797140977 0.000353116932479 0.0360618714975" rpy="0 0 0"/>
     <axis xyz="0.992546151641 0 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
@@ -316,6 +321,7 @@
     <origin xyz="0.021335 0 0.084036" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_mcp_abduction" type="revolute">
     <parent link="index_proximal_index_mcp_flexion_link"/>
@@ -323,6 +329,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_pip" type="revolute">
     <parent link="index_proximal"/>
@@ -330,6 +337,7 @@
     <origin xyz="0 0 0.04606" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_dip" type="revolute">
     <parent link="index_middle"/>
@@ -337,6 +345,7 @@
     <origin xyz="0 0 0.026884" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_tip_joint" type="fixed">
     <parent link="index_distal"/>
@@ -349,6 +358,7 @@
     <origin xyz="0 0 0.083848" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="middle_mcp_abduction" type="revolute">
     <parent link="middle_proximal_middle_mcp_flexion_link"/>
@@ -356,6 +366,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="middle_pip" type="revolute">
     <parent link="middle_proximal"/>
@@ -363,6 +374,7 @@
     <origin xyz="0 0 0.050008" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="middle_dip" type="revolute">
     <parent link="middle_middle"/>
@@ -370,6 +382,7 @@
     <origin xyz="0 0 0.03196" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="middle_tip_joint" type="fixed">
     <parent link="middle_distal"/>
@@ -382,6 +395,7 @@
     <origin xyz="-0.01751 0 0.076892" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="ring_mcp_abduction" type="revolute">
     <parent link="ring_proximal_ring_mcp_flexion_link"/>
@@ -389,6 +403,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="ring_pip" type="revolute">
     <parent link="ring_proximal"/>
@@ -396,6 +411,7 @@
     <origin xyz="0 0 0.045872" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="ring_dip" type="revolute">
     <parent link="ring_middle"/>
@@ -403,6 +419,7 @@
     <origin xyz="0 0 0.03102" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="ring_tip_joint" type="fixed">
     <parent link="ring_distal"/>
@@ -415,6 +432,7 @@
     <origin xyz="-0.03417 0 0.069184" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="little_mcp_abduction" type="revolute">
     <parent link="little_proximal_little_mcp_flexion_link"/>
@@ -422,6 +440,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="little_pip" type="revolute">
     <parent link="little_proximal"/>
@@ -429,6 +448,7 @@
     <origin xyz="0 0 0.038352" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="little_dip" type="revolute">
     <parent link="little_middle"/>
@@ -436,6 +456,7 @@
     <origin xyz="0 0 0.021996" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="little_tip_joint" type="fixed">
     <parent link="little_distal"/>

@@ -73,6 +73,7 @@
     <origin xyz="0.01666 -0.012 0.013724" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
     <axis xyz="0.979120131961 -0.203282481264 0"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
@@ -80,6 +81,7 @@
     <origin xyz="0.000154073034401 0.000742100395647 -0.0106125300871" rpy="0 0 0"/>
     <axis xyz="0 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
@@ -87,6 +89,7 @@
     <origin xyz="0 0 0.03680664" rpy="0 0 0"/>
     <axis xyz="0.981627183448 0 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
@@ -94,6 +97,7 @@
     <origin xyz="0.000339297947016 -0.000633017042418 0.00174553661593" rpy="0 0 0"/>
     <axis xyz="0.0824073737381 0.941920591959 0.325568154457"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
@@ -101,6 +105,7 @@
     <origin xyz="-0.000339297947016 0.000633017042418 0.0361364633841" rpy="0 0 0"/>
     <axis xyz="0.961261695938 0 0.275637355817"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>

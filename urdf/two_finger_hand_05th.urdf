@@ -143,6 +143,7 @@
     <origin xyz="0 0 0" rpy="1.57079632679 0 1.57079632679"/>
     <axis xyz="1 0 0"/>
     <limit lower="-1.57079633" upper="1.57079633" effort="50" velocity="10"/>
+    <dynamics damping="0.3" friction="0"/>
   </joint>
   <joint name="forearm_pronation" type="revolute">
     <parent link="forearm_forearm_flexion_link"/>
@@ -150,6 +151,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-1.3962634" upper="1.3962634" effort="50" velocity="10"/>
+    <dynamics damping="0.3" friction="0"/>
   </joint>
   <joint name="wrist_flexion" type="revolute">
     <parent link="forearm"/>
@@ -157,6 +159,7 @@
     <origin xyz="0 0 0.27" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="0.785398163" effort="50" velocity="10"/>
+    <dynamics damping="0.1" friction="0"/>
   </joint>
   <joint name="wrist_deviation" type="revolute">
     <parent link="palm_wrist_flexion_link"/>
@@ -164,6 +167,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.174532925" upper="0.436332313" effort="50" velocity="10"/>
+    <dynamics damping="0.1" friction="0"/>
   </joint>
   <joint name="thumb_cmc_flexion" type="revolute">
     <parent link="palm"/>
@@ -171,6 +175,7 @@
     <origin xyz="0.0150528 -0.012 0.0125268" rpy="-0.733407730017 0.0235185233491 -3.07675998889"/>
     <axis xyz="0.979120131961 -0.203282481264 0"/>
     <limit lower="-0.34906585" upper="0.436332313" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_cmc_abduction" type="revolute">
     <parent link="thumb_metacarpal_thumb_cmc_flexion_link"/>
@@ -178,6 +183,7 @@
     <origin xyz="-0.000140632620761 -0.000677363978154 0.0096867561859" rpy="0 0 0"/>
     <axis xyz="0 0.99756405026 0.0697564737441"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_mcp_flexion" type="revolute">
     <parent link="thumb_metacarpal"/>
@@ -185,6 +191,7 @@
     <origin xyz="0 0 0.033595848" rpy="0 0 0"/>
     <axis xyz="0.981627183448 0 -0.190808995377"/>
     <limit lower="-0.174532925" upper="1.04719755" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_mcp_abduction" type="revolute">
     <parent link="thumb_proximal_thumb_mcp_flexion_link"/>
@@ -192,6 +199,7 @@
     <origin xyz="0.000322933986126 -0.000322313114965 0.00166135133522" rpy="0 0 0"/>
     <axis xyz="0.0858316511774 0.98106026219 0.173648177667"/>
     <limit lower="-0.261799388" upper="0.261799388" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_ip" type="revolute">
     <parent link="thumb_proximal"/>
@@ -199,6 +207,7 @@
     <origin xyz="-0.000322933986126 0.000322313114965 0.0329160486648" rpy="0 0 0"/>
     <axis xyz="0.992546151641 0 0.121869343405"/>
     <limit lower="-0.34906585" upper="1.04719755" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
@@ -211,6 +220,7 @@
     <origin xyz="0.0192768 0 0.0767052" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.785398163" upper="1.57079633" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_mcp_abduction" type="revolute">
     <parent link="index_proximal_index_mcp_flexion_link"/>
@@ -218,6 +228,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.34906585" upper="0.34906585" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_pip" type="revolute">
     <parent link="index_proximal"/>
@@ -225,6 +236,7 @@
     <origin xyz="0 0 0.042042" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.74532925" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_dip" type="revolute">
     <parent link="index_middle"/>
@@ -232,6 +244,7 @@
     <origin xyz="0 0 0.0245388" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="0" upper="1.3962634" effort="50" velocity="10"/>
+    <dynamics damping="0.05" friction="0"/>
   </joint>
   <joint name="index_tip_joint" type="fixed">
     <parent link="index_distal"/>

@@ -56,6 +56,10 @@ def refined(scenario: Scenario, factor: int) -> Scenario:
         "support_steps": scenario.support_steps * factor,
         "landing_step": scenario.landing_step / factor**2,
         "landing_steps": scenario.landing_steps * factor,
+        # the event ramps bound the j-th step by j^2 ramp_step: the same velocity at the same time
+        "ramp_steps": scenario.ramp_steps * factor,
+        "ramp_step": scenario.ramp_step / factor**3,
+        "lift_off_step": scenario.lift_off_step / factor**3,
     })
 
 

@@ -26,7 +26,10 @@ o_obj      (n_c, 3)         soft contacts only: the object-fixed tangent of eq. 
 =========  ===============  ===================================================
 
 Beyond the thesis, so that a solution is a motion a hand could make (``dmocc.audit``
-checks each from outside the OCP): every joint and the object turn by at most
+checks each from outside the OCP): the joints are damped (the hand description's passive
+joint damping, a discrete force in the DEL rows); the hand is at rest at its start, closure,
+lift-off and end, reaching and leaving each within ``j^2 ramp_step`` in the j-th step from it
+(``_event_ramps``); every joint and the object turn by at most
 ``max_step_rotation`` per step and change that by at most ``max_step_acceleration`` from
 one step to the next, and that change by at most ``max_step_jerk`` (from rest and into rest); the contacts close at zero force and the
 object's support holds it for ``support_steps`` while the forces build up; from the closure

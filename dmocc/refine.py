@@ -7,7 +7,12 @@ interpolated onto the finer grid (:func:`interpolate`). The bounds that are per 
 rescaled so that every level poses the same continuous problem, for ``f = 2^level``: the
 rotation per step (a velocity bound) by ``1 / f``, its change (an acceleration bound) by
 ``1 / f^2``, the jerk bound by ``1 / f^3``, the landing bound (a deceleration) by ``1 / f^2``
-over ``f`` times the steps, and the support steps by ``f``.
+over ``f`` times the steps, the event ramps (``j^2`` times a step bound) by ``1 / f^3`` over
+``f`` times the steps, and the support steps by ``f``.
+
+J3 (eq. 4.49) is a sum over the manipulation nodes, not an integral: it grows with the node
+count, so levels compare it per node (J3 / (N_m + 1)); J1 and J4 are taken at the closure node
+and J2 is an integral, so they compare as they are.
 
 Between consecutive levels it reports the relative change of the objective values and of
 the phase durations, and the joint trajectories' and torques' differences at the coarse
@@ -103,8 +108,12 @@ def compare(coarse, fine) -> LevelChange:
     th_c, th_f = np.asarray(coarse.variables["theta"], float), np.asarray(fine.variables["theta"], float)[::step]
     tau_c, tau_f = np.asarray(coarse.variables["tau"], float), np.asarray(fine.variables["tau"], float)[::step]
     scale = np.maximum(np.ptp(tau_c, axis=0), 0.01 * np.asarray(coarse.info["torque_bounds"], float))
-    rel = {name: (fine.objectives[name] - value) / max(abs(value), 1e-12)
-           for name, value in coarse.objectives.items()}
+    def per_node(solution, name):  # J3 sums over the manipulation nodes (eq. 4.49)
+        value = solution.objectives[name]
+        return value / (int(solution.info["N_m"]) + 1) if name == "J3" else value
+
+    rel = {name: (per_node(fine, name) - per_node(coarse, name)) / max(abs(per_node(coarse, name)), 1e-12)
+           for name in coarse.objectives}
     dur = tuple((f - c) / c for c, f in zip(coarse.durations, fine.durations))
     diff = th_f - th_c
     return LevelChange(objectives=rel, durations=dur, joint_rms=float(np.sqrt(np.mean(diff**2))),

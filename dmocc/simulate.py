@@ -11,6 +11,11 @@ With ``obj``, ``q_obj0`` and ``contacts`` the hand holds an object: the
 object's DEL (eq. 4.32, internal constraints solved at every node) and the
 closed-loop form (eq. 4.33) with contact multipliers are solved together, so the
 object moves with the hand and the multipliers give the contact forces.
+
+With ``damping`` the joints are damped as in the grasping OCP (the discrete force of
+:func:`dmocc.lagrangian.damping_velocity`); without it the DEL is the conservative one (energy
+and momentum are conserved to round-off, ``tests/test_integrator.py``), whatever the URDF's
+``<dynamics damping>``.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from dmocc.contacts import Contact, contact_constraints
-from dmocc.lagrangian import hand_mechanics, internal_constraints, momentum_maps, object_mechanics
+from dmocc.lagrangian import damping_velocity, hand_mechanics, internal_constraints, momentum_maps, object_mechanics
 
 
 class StepConvergenceError(RuntimeError):
@@ -105,7 +110,7 @@ class _Stepper:
     configuration increment and the contact multipliers; residuals are written in
     increments (see :mod:`dmocc.lagrangian`)."""
 
-    def __init__(self, model, dt, obj, contacts, force_split, gravity):
+    def __init__(self, model, dt, obj, contacts, force_split, gravity, damping):
         self.model, self.obj, self.contacts = model, obj, tuple(contacts)
         self.hand = hand_mechanics(model, force_split, gravity)
         nq, nu = model.nq, model.nu
@@ -118,8 +123,14 @@ class _Stepper:
         dq_next = model.Fd_increment(u, q)
         h = ca.DM(dt)
         parts_x = [u]
-        r_reg = [self.hand.del_residual_increments(dq_prev, q, dq_next, tau_prev, tau, h, h)]
-        r_ini = [self.hand.initial_momentum_residual_increments(q, dq_next, nu0, tau, h)]
+        u_prev = ca.SX.sym("u_prev", nu)  # the previous joint increment (for the damping)
+        D = ca.DM(np.zeros(nu) if damping is None else np.asarray(damping, float))
+        zero = ca.DM.zeros(nu)
+        r_reg = [self.hand.del_residual_increments(dq_prev, q, dq_next, tau_prev, tau, h, h)
+                 - h * D * damping_velocity(-u_prev, zero, u, h, h)]
+        # the first half step from the velocity nu0 (the increment before it: nu0 dt)
+        r_ini = [self.hand.initial_momentum_residual_increments(q, dq_next, nu0, tau, h)
+                 - h / 2 * D * damping_velocity(-h * nu0, zero, u, h, h)]
         dqo_prev, qo, dqo = ca.SX.sym("dqo_prev", 12), ca.SX.sym("qo", 12), ca.SX.sym("dqo", 12)
         nuo0 = ca.SX.sym("nuo0", 6)
         lam = ca.SX.sym("lam", self.n_lam)
@@ -149,7 +160,7 @@ class _Stepper:
                 self.Go = ca.Function("Go", [q, qo], [go_expr])
         x = ca.vertcat(*parts_x)
         rr, ri = ca.vertcat(*r_reg), ca.vertcat(*r_ini)
-        self.step = ca.Function("step", [x, dq_prev, q, dqo_prev, qo, tau_prev, tau],
+        self.step = ca.Function("step", [x, dq_prev, q, dqo_prev, qo, tau_prev, tau, u_prev],
                                 [rr, ca.jacobian(rr, x), dq_next])
         self.first = ca.Function("first", [x, q, nu0, qo, nuo0, tau],
                                  [ri, ca.jacobian(ri, x), dq_next])
@@ -207,7 +218,7 @@ def _object_twist(stepper, q, nu, qo) -> np.ndarray:
 def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, q_obj0=None, v_obj0=None,
              contacts=(), force_split: str = "symmetric", gravity=None, tol: float = 1e-13,
              max_iter: int = 25, progress: bool = False, u_guess=None, theta_prev=None, q_obj_prev=None,
-             tau_prev=None) -> Trajectory:
+             tau_prev=None, damping=None) -> Trajectory:
     """Simulate ``n_steps`` steps of size ``dt`` (s) from Pinocchio configuration ``theta0``
     and velocity ``v0``.
 
@@ -226,6 +237,8 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
             configurations (and the torque of the interval) before ``theta0``; the first
             step is then an ordinary DEL step (e.g. to continue an optimal control solution
             from a node in its middle). ``v0`` is ignored.
+        damping: passive joint damping per joint (N m s/rad), e.g. ``GraspProblem.damping`` or
+            ``model.pin_model.damping`` (the URDF's); default none.
         u_guess: optional ``(n_steps, nu)`` increments to start Newton's method from at
             each step (default: the previous step's increment); with an object, rows may
             also carry the object increment (12) and the contact multipliers after ``u``. With large steps the
@@ -247,7 +260,7 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         raise ValueError("theta0 and v0 must be finite (NaN or inf found)")
     if (obj is None) != (q_obj0 is None):
         raise ValueError("give both obj and q_obj0, or neither")
-    stepper = _Stepper(model, dt, obj, contacts, force_split, gravity)
+    stepper = _Stepper(model, dt, obj, contacts, force_split, gravity, damping)
     tau_of = _as_tau(tau, n_steps, nu_dim)
     grav = model.gravity if gravity is None else np.asarray(gravity, float)
 
@@ -286,6 +299,7 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
             dqo[0] = qo[0] - np.asarray(q_obj_prev if q_obj_prev is not None else qo[0], float)
             x[nu_dim:nu_dim + 12] = dqo[0]
         tau_before = np.zeros(nu_dim) if tau_prev is None else np.asarray(tau_prev, float)
+    u_prev = x[:nu_dim].copy()  # the increment before the first step
     t_start = last_print = time.monotonic()
     done = 0
     try:
@@ -300,12 +314,13 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
                 x, r, it, dq_next, ok = _newton(stepper.first, x, args, tol, max_iter)
             else:
                 before = taus[n - 1] if n > 0 else tau_before
-                args = (dq[n], q[n], dqo[n], qo_n, before, taus[n])
+                args = (dq[n], q[n], dqo[n], qo_n, before, taus[n], u_prev)
                 x, r, it, dq_next, ok = _newton(stepper.step, x, args, tol, max_iter)
             res[n], its[n] = r, it
             if not ok or not np.all(np.isfinite(x)):
                 raise _Stop(n, r)
             u, dqo_next, lam_n = stepper.split(x)
+            u_prev = np.asarray(u, float).copy()
             dq[n + 1] = dq_next
             q[n + 1] = q[n] + dq_next
             theta[n + 1] = model.integrate(theta[n], u)

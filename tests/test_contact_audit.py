@@ -74,6 +74,7 @@ def test_soft_contact_quality_uses_the_textbook_soft_finger(solved_j0):
     points = np.array([problem.obj.point(qo, v["rho_obj"][c]) for c in range(problem.nc)])
     normals = -np.array([problem.obj.contact_frame(qo, v["rho_obj"][c], problem.faces[c])[:, 0]
                          for c in range(problem.nc)])
+    normals /= np.linalg.norm(normals, axis=1)[:, None]  # unit to the solver's tolerance only (7e-9 off)
     textbook = grasp_matrix_from_contacts(points, normals, qo[:3], "soft")
     # written out by hand: per contact the force columns [I; [p - c]x] and the spin column
     # [0; n] (the moment about the normal, SynGrasp's soft finger), in the contact frame's

@@ -82,11 +82,10 @@ def test_contact_impulse_carries_the_object_and_j3_respects_its_bound(tip_pinch)
 
 def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
     """Re-simulating the optimal reaching torques with dmocc.simulate, one step at a time from
-    the optimal state (the first step from rest), gives the next optimal joint angles. The
-    steps are long (about 70 ms), where the DEL step equations have more than one solution,
-    so Newton's method starts from the optimal increment perturbed by 1 % and must converge
-    back to it. (Open loop over all seven steps it does not: the long steps of the light
-    phalanges amplify the 1e-10 rad differences of each step to 1e-3 rad by the last.)"""
+    the optimal state (the first step from rest), gives the next optimal joint angles, with
+    the problem's joint damping. The DEL step equations can have more than one solution, so
+    Newton's method starts from the optimal increment perturbed by 1 % and must converge back
+    to it."""
     problem, sol = tip_pinch
     v = sol.variables
     k, theta, tau = problem.nk, v["theta"], v["tau"]
@@ -97,10 +96,11 @@ def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
         guess = increments[n:n + 1] * (1 + 0.01 * rng.standard_normal((1, problem.model.nu)))
         # node torques: node n sees the torque tau_n on both half steps (the symmetric split of it)
         if n == 0:
-            traj = simulate(problem.model, theta[0], np.zeros(problem.model.nu), dt, 1, tau[0:1], u_guess=guess)
+            traj = simulate(problem.model, theta[0], np.zeros(problem.model.nu), dt, 1, tau[0:1], u_guess=guess,
+                            damping=problem.damping)
         else:
             traj = simulate(problem.model, theta[n], None, dt, 1, tau[n:n + 1], theta_prev=theta[n - 1],
-                            tau_prev=tau[n], u_guess=guess)
+                            tau_prev=tau[n], u_guess=guess, damping=problem.damping)
         # the OCP meets its DEL residuals (N m) to 1e-9: on the distal phalanges (inertia about
         # 1e-7 kg m^2, dt 0.07 s) at worst dt^2 1e-9 / I, about 1e-5 rad; measured below 1e-9
         np.testing.assert_allclose(traj.theta[-1], theta[n + 1], atol=1e-7, err_msg=f"step {n}")
@@ -132,17 +132,19 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
         n = free + j
         traj = simulate(problem.model, v["theta"][n], None, dt, 1, v["tau"][n:n + 1],
                         obj=problem.obj, q_obj0=q_obj[n], contacts=contacts, theta_prev=v["theta"][n - 1],
-                        q_obj_prev=q_obj[n - 1], tau_prev=v["tau"][n], u_guess=guess[j:j + 1])
+                        q_obj_prev=q_obj[n - 1], tau_prev=v["tau"][n], u_guess=guess[j:j + 1],
+                        damping=problem.damping)
         np.testing.assert_allclose(traj.theta[-1], v["theta"][n + 1], atol=1e-5)
         np.testing.assert_allclose(traj.q_obj[-1], q_obj[n + 1], atol=1e-6)
     # every manipulation node of the optimum solves simulate's step equations
     from dmocc.simulate import _Stepper
 
-    stepper = _Stepper(problem.model, dt, problem.obj, contacts, "symmetric", None)
+    stepper = _Stepper(problem.model, dt, problem.obj, contacts, "symmetric", None, problem.damping)
     q = sol.derived["q"]
     for n in range(free, N):
         x = np.concatenate([v["theta"][n + 1] - v["theta"][n], q_obj[n + 1] - q_obj[n], v["lam"][n - k]])
-        r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n], v["tau"][n])
+        r, _, _ = stepper.step(x, q[n] - q[n - 1], q[n], q_obj[n] - q_obj[n - 1], q_obj[n], v["tau"][n], v["tau"][n],
+                               v["theta"][n] - v["theta"][n - 1])
         assert np.max(np.abs(np.asarray(r))) < 1e-9
 
 
@@ -175,12 +177,15 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     rate = [float(weights @ np.ravel(problem.smoothing_function(problem.program.pack(s.variables))))
             for s in (sol0, again)]
     assert rate[1] == pytest.approx(rate[0], rel=1e-5)
-    # measured: torques, forces and the object within 2.1e-6 (N m, N, m); the joint angles within
-    # 1.8e-4 rad: the light distal phalanges' angles barely change the smoothed cost (with the
-    # smoothing at 1e-2, a step of 2e-3 rad at node 1 moved their torques by 7e-6 N m), so
-    # IPOPT's one step slides along them
+    # measured (damped, 30 + 30 nodes): the object within 2.1e-6 m, the torques within 1.1e-5 N m
+    # (the forearm's, of 1 N m), the contact multipliers within 5.7e-5 N (of a 0.1 N weight: the
+    # smoothed cost is nearly flat along the internal forces); the joint angles within 1.8e-4 rad: the
+    # light distal phalanges' angles barely change the smoothed cost (with the smoothing at 1e-2,
+    # a step of 2e-3 rad at node 1 moved their torques by 7e-6 N m), so IPOPT's one step slides
+    # along them
+    tolerance = {"theta": 1e-3, "tau": 3e-5, "lam": 1e-4}
     for name, value in sol0.variables.items():
-        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=1e-3 if name == "theta" else 1e-5)
+        np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=tolerance.get(name, 1e-5))
     capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only
     assert "(from its multipliers)" in capped.status and "retried" not in capped.status
     back.multipliers = {}

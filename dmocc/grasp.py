@@ -835,11 +835,11 @@ class GraspProblem:
         # from node 1: node 0 is the prescribed start posture (coupled by _start_posture), and a
         # row on fixed variables only is a zero row of the Jacobian IPOPT sees, which makes its
         # KKT matrices singular (tip_pinch_soft J0: the smallest singular value, 1.6e-13)
+        self._event_ramps(prog, theta, qo)
         # the digits land on the object: over the last landing_steps reaching steps each contact
         # point moves at most j * landing_step in the j-th step before closure (a deceleration of
         # at most landing_step per step^2 onto the object, instead of a stop within one step while
         # the support holds the object)
-        self._event_ramps(prog, theta, qo)
         for j in range(1, min(sc.landing_steps, k) + 1):
             add_call(E["landing"], -np.inf, (j * sc.landing_step) ** 2, args=(th(k - j), th(k - j + 1), rho),
                      group="landing", label=f"step {k - j}")

@@ -37,15 +37,18 @@ from dmocc.scenario import Scenario, with_values
 class LevelChange:
     """How a level's solution differs from the next coarser one's."""
 
-    objectives: dict  # name -> relative change of J_i(X)
+    objective: str  # the objective both levels minimise
+    objectives: dict  # name -> relative change of J_i(X) (J3 per node)
     durations: tuple[float, float]  # relative change of T_k, T_m
     joint_rms: float  # rad, over all joints and the coarse nodes
     joint_max: float  # rad
     torque_max: float  # largest |tau_fine - tau_coarse| over the joint's torque range
 
     def converged(self, objective_tol: float = 0.05, joint_rms_tol: float = np.radians(2.0)) -> bool:
-        """Issue 22's criterion: objectives and durations within 5 %, joints within 2 deg RMS."""
-        changes = [abs(v) for v in self.objectives.values()] + [abs(v) for v in self.durations]
+        """Issue 22's criterion: the minimised objective and the durations within 5 %, the joints
+        within 2 deg RMS (the other objectives are reported: an objective nobody minimises, J2
+        of a J3 solution say, need not converge)."""
+        changes = [abs(self.objectives[self.objective])] + [abs(v) for v in self.durations]
         return max(changes) < objective_tol and self.joint_rms < joint_rms_tol
 
 
@@ -116,7 +119,7 @@ def compare(coarse, fine) -> LevelChange:
            for name in coarse.objectives}
     dur = tuple((f - c) / c for c, f in zip(coarse.durations, fine.durations))
     diff = th_f - th_c
-    return LevelChange(objectives=rel, durations=dur, joint_rms=float(np.sqrt(np.mean(diff**2))),
+    return LevelChange(objective=fine.objective, objectives=rel, durations=dur, joint_rms=float(np.sqrt(np.mean(diff**2))),
                        joint_max=float(np.abs(diff).max()), torque_max=float((np.abs(tau_f - tau_c) / scale).max()))
 
 

@@ -241,7 +241,7 @@ class GraspProblem:
         self.q_obj_start = self.obj.director_q(self.closure["object_position"], self.obj_rotation)
         self.theta_start = self._start_posture()
         self.torque_scale = self._torque_scale()
-        self.damping = np.array([self.description.damping[n] for n in self.joint_names])
+        self.damping = np.array([self.description.damping[n] if sc.joint_damping else 0.0 for n in self.joint_names])
         self._build()
         self.build_time = time.perf_counter() - t0
         self.solver_build_time: dict[str, float] = {}

@@ -63,10 +63,13 @@ LANDING_STEPS = 4
 RAMP_STEPS = 4
 RAMP_STEP = 0.02
 LIFT_OFF_STEP = 0.05e-3
-# the per-step bounds of the thesis grid (``--grid thesis``): those of the 20-node grid under
-# which it was measured before the damping, and no event ramps
+# the thesis grid (``--grid thesis``) is the thesis' formulation for comparison with its tables:
+# the per-step bounds of the 20-node grid under which it was measured (2026-12-17), no event
+# ramps and the thesis' undamped hand. The tip pinch's J0 there ends locally infeasible
+# (3514 iterations without the damping, 1953 with it; at commit e88abd3, before the damping, too)
 THESIS_GRID_STEPS = {"max_step_rotation": 9.0, "max_step_acceleration": 3.0, "max_step_jerk": 1.0,
-                     "support_steps": 6, "landing_step": 0.5e-3, "landing_steps": 3, "ramp_steps": 0}
+                     "support_steps": 6, "landing_step": 0.5e-3, "landing_steps": 3, "ramp_steps": 0,
+                     "joint_damping": False}
 # m: contact points on a box face or a cylinder's side keep this far from its edges
 # (``edge_margin``), so that the face's normal is the contact's and a digit's pad does not hang
 # over an edge (assumed). 3 mm left no posture of the palmar pinch whose middle phalanx (1 mm
@@ -114,6 +117,7 @@ class Scenario:
     ramp_steps: int = RAMP_STEPS
     ramp_step: float = RAMP_STEP
     lift_off_step: float = LIFT_OFF_STEP
+    joint_damping: bool = True  # the hand description's passive joint damping; False: none (the thesis' hand)
     edge_margin: float = EDGE_MARGIN
     thesis_nodes: tuple[int, int] | None = None
     source: str = ""
@@ -247,6 +251,7 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         ramp_steps=ramps,
         ramp_step=float(given("ramp_step", RAMP_STEP)),
         lift_off_step=float(given("lift_off_step", LIFT_OFF_STEP)),
+        joint_damping=bool(given("joint_damping", True)),
         edge_margin=float(given("edge_margin", EDGE_MARGIN)),
         thesis_nodes=tuple(v.thesis_nodes) if v.thesis_nodes else None,
         source=source,

@@ -471,8 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hand", help="override the scenario's hand (bundled name or URDF path; a URDF needs its hand "
                                   "description NAME.hand.toml beside it, which dmocc generate-urdf -o writes)")
     p.add_argument("--grid", default="resolved", choices=["resolved", "thesis"],
-                   help="node counts: the scenario's resolved default (20 + 20), or thesis table 5.1's "
-                        "(5-7 + 12-15), for comparison with the thesis; dmocc audit says which motions resolve")
+                   help="node counts: the scenario's resolved default (30 + 30, damped joints), or thesis "
+                        "table 5.1's (5-7 + 12-15) with the thesis' undamped hand, for comparison with the "
+                        "thesis; dmocc audit says which motions resolve")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"], help="NLP solver (default ipopt)")
     _output_flags(p)
     p.add_argument("--max-iter", type=int, metavar="N",

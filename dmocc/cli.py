@@ -533,12 +533,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "guess, then the objective from J0), then with 2, 4, ... times the nodes per "
                                    "phase, each level from the coarser solution interpolated onto its grid. The "
                                    "per-step bounds are rescaled so that every level poses the same continuous "
-                                   "problem (rotation per step / f, its change / f^2, support steps x f). Prints "
+                                   "problem (rotation per step / f, its change / f^2, support steps x f), and every "
+                                   "level minimises level 0's weighted sum (its terms scaled as level 0's). Prints "
                                    "each level's objective, durations and audit verdict, and the changes between "
                                    "levels (objective and durations in %, joints RMS and largest in deg, torques "
                                    "over their range); exits 1 unless the last refinement changes the objective "
                                    "and durations by < 5 % and the joints by < 2 deg RMS (issue 22). The finest "
-                                   "level (4N = 80 + 80 nodes) takes minutes.")
+                                   "level (4N = 120 + 120 nodes at the default grid) takes 2-5 minutes.")
     p.add_argument("scenario", help="scenario name or .toml file")
     p.add_argument("--objective", default="J2", choices=["J0", "J1", "J2", "J3", "J4"], help="default J2")
     p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")

@@ -88,14 +88,6 @@ OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
 # and kinked at lift-off in the box grasps (palmar J2: RNEA 17 % of its range off at closure,
 # oscillation 0.16); at 1e-1 (with six support steps) 6 % and 0.095.
 SMOOTHING = 1e-1
-# Two more parts of the torque smoothing, measured with joint damping at 30 + 30 nodes (the
-# palmar pinch's J0 and J2): the torques' second differences weighted 100 times their rate
-# (without: torque oscillation 0.12-0.13 of the forearm's range, RNEA max 0.13; weight 10:
-# 0.09 and 0.09; 100: 0.07 and 0.07), and the start torque's distance from gravity's weighted
-# 100 times one step of the rate (weight 1: RNEA errors of 0.37-0.77 of a range at t = h/2 in
-# the tip pinch; as a hard equality IPOPT stalled, as in the fourth pass of the audit notes).
-CURVATURE = 100.0
-START_EQUILIBRIUM = 100.0
 # the scenario's [torque_bounds] key of each joint role of the hand description
 _BOUND_KEYS = {"base": "forearm", "arm": "forearm", "wrist": "wrist", "thumb": "thumb", "finger": "fingers"}
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
@@ -909,14 +901,14 @@ class GraspProblem:
         for n in range(N):
             rate_tau += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / self.torque_scale.reshape(1, -1)) / dt(n)
         # the torques' second differences (their grid-scale curvature, which the audit's torque
-        # oscillation measures) weigh CURVATURE times the rate, and the start torque is drawn to
+        # oscillation measures) weigh ``curvature_weight`` times the rate, and the start torque is drawn to
         # gravity's at the start posture (the hand held still before t = 0; with damping a start
         # torque off it sets the joints moving within I / D, faster than any step)
         scale = self.torque_scale.reshape(1, -1)
         for n in range(1, N):
-            rate_tau += CURVATURE * 0.5 * ca.sumsqr((tau[n + 1, :] - 2 * tau[n, :] + tau[n - 1, :]) / scale) / dt(n)
+            rate_tau += sc.curvature_weight * 0.5 * ca.sumsqr((tau[n + 1, :] - 2 * tau[n, :] + tau[n - 1, :]) / scale) / dt(n)
         g_start = pin.computeGeneralizedGravity(model.pin_model, model.pin_model.createData(), self.theta_start)
-        rate_tau += START_EQUILIBRIUM * 0.5 * ca.sumsqr((tau[0, :] - g_start.reshape(1, -1)) / scale) / dt(0)
+        rate_tau += sc.start_weight * 0.5 * ca.sumsqr((tau[0, :] - g_start.reshape(1, -1)) / scale) / dt(0)
         weight = self.obj.mass * float(np.linalg.norm(model.gravity))
         lam_scale = np.tile([weight] * 3 + [weight * sc.torsional_friction] * (self.rows - 3), nc)
         rate_lam = 0
@@ -1089,9 +1081,14 @@ class GraspProblem:
 
     # ------------------------------------------------------------------ solving
     def solve(self, objective: str = "J0", initial_guess=None, solver: str = "ipopt",
-              options: dict | None = None, verbose: bool = False, progress: bool = False):
+              options: dict | None = None, verbose: bool = False, progress: bool = False, scaling=None):
         """Solve for ``objective`` (J0-J4 or a weight vector over J0..J4) from the default
         initial guess or a previous :class:`GraspSolution`.
+
+        Each term of the cost is scaled by its value at the start, unless ``scaling`` is a
+        solution of the same objective on another grid of this scenario (``dmocc.refine``):
+        then its weights are used, so that both grids minimise the same weighted sum
+        (:meth:`_scaling_of`).
 
         With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
         a first attempt that fails within ``_FIRST_MAX_ITER`` (600) iterations is repeated once
@@ -1121,24 +1118,26 @@ class GraspProblem:
             raise GuessMismatch(f"the initial guess{origin} does not fit scenario {self.scenario.name} "
                                 f"(N_k = {self.nk}, N_m = {self.nm}): {err}") from None
         # Scale each objective term by its value at the initial guess, so that the solver sees
-        # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2): this changes the
-        # scaling of the problem, not its minimiser; reported objective values are unscaled.
-        # A solution of the same objective keeps the scaling it was solved with: at its own
-        # optimum a term can be nearly zero (J1 = 9e-22 at the soft tip pinch's X1), and scaling
-        # by that value (1e12) left IPOPT unable to converge again in 3600 iterations.
+        # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2); reported
+        # objective values are unscaled. The smoothing terms are scaled the same way, so their
+        # weight relative to the objective (and so the minimiser) depends on the start: a study
+        # starts J1-J4 from J0's solution. A solution of the same objective keeps the scaling
+        # it was solved with: at its own optimum a term can be nearly zero (J1 = 9e-22 at the
+        # soft tip pinch's X1), and scaling by that value (1e12) left IPOPT unable to converge
+        # again in 3600 iterations. ``scaling`` takes the weights of another grid's solution.
         duals = self._multipliers_for(given, initial_guess) if solver == "ipopt" else None
         if duals is not None:
-            w = duals[2]
+            w, smoothing = duals[2], duals[3]
+        elif scaling is not None:
+            w, smoothing = self._scaling_of(given, scaling)
         else:
             w = given.copy()
             at_guess = self.evaluate_objectives(x0)
             for i, name in enumerate(OBJECTIVES[1:], start=1):
                 if w[i] != 0:
                     w[i] /= max(at_guess[name], 1e-12)
+            smoothing = SMOOTHING / np.maximum(np.ravel(np.asarray(self.smoothing_function(x0), float)), 1e-12)
         self.program.set_parameter(self.weights, w)
-        # the smoothing terms are scaled like the objectives (and kept by a restart)
-        at_start = np.maximum(np.ravel(np.asarray(self.smoothing_function(x0), float)), 1e-12)
-        smoothing = duals[3] if duals is not None else SMOOTHING / at_start
         self.program.set_parameter(self.smoothing, smoothing)
         user = dict(options or {})
         attempts = [(user, None)]  # (options, initial multipliers)
@@ -1172,6 +1171,22 @@ class GraspProblem:
         return GraspSolution.from_result(self, objective, result, multipliers={
             "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w,
             "smoothing": np.asarray(smoothing, float)})
+
+    def _scaling_of(self, given: np.ndarray, solution) -> tuple[np.ndarray, np.ndarray]:
+        """The term weights and smoothing weights ``solution`` was solved with, for this grid:
+        J2 and the smoothing are integrals over time and J1 and J4 closure values, so their
+        weights carry over; J3 sums over the manipulation nodes (eq. 4.49), so its weight is
+        divided by the ratio of the node counts."""
+        mult = getattr(solution, "multipliers", None) or {}
+        if not {"weights", "scaled_weights", "smoothing"} <= set(mult):
+            raise ValueError(f"scaling: the solution of {getattr(solution, 'scenario', '?')} / "
+                             f"{getattr(solution, 'objective', '?')} carries no weights (saved without multipliers?)")
+        if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
+            raise ValueError(f"scaling: the solution minimised the weights {np.ravel(mult['weights']).tolist()} "
+                             f"over J0..J4, not {np.ravel(given).tolist()}")
+        w = np.array(mult["scaled_weights"], float)
+        w[OBJECTIVES.index("J3")] *= (int(solution.info["N_m"]) + 1) / (self.nm + 1)
+        return w, np.ravel(np.asarray(mult["smoothing"], float)).copy()
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
         """``(lam_x, lam_g, scaled weights, smoothing weights)`` of ``start`` when it is a successful solution of

@@ -8,7 +8,11 @@ rescaled so that every level poses the same continuous problem, for ``f = 2^leve
 rotation per step (a velocity bound) by ``1 / f``, its change (an acceleration bound) by
 ``1 / f^2``, the jerk bound by ``1 / f^3``, the landing bound (a deceleration) by ``1 / f^2``
 over ``f`` times the steps, the event ramps (``j^2`` times a step bound) by ``1 / f^3`` over
-``f`` times the steps, and the support steps by ``f``.
+``f`` times the steps, the support steps by ``f``, and the smoothing's weights per step
+(its curvature part by ``f^2``, its start part by ``1 / f``). Every level minimises the weighted sum
+level 0 minimised: its objective and smoothing terms keep level 0's scaling (otherwise scaled
+by their values at each level's start, they weighed the smoothing against J2 up to twice as
+much from one level to the next, ``GraspProblem.solve(scaling=)``).
 
 J3 (eq. 4.49) is a sum over the manipulation nodes, not an integral: it grows with the node
 count, so levels compare it per node (J3 / (N_m + 1)); J1 and J4 are taken at the closure node
@@ -68,6 +72,10 @@ def refined(scenario: Scenario, factor: int) -> Scenario:
         "ramp_steps": scenario.ramp_steps * factor,
         "ramp_step": scenario.ramp_step / factor**3,
         "lift_off_step": scenario.lift_off_step / factor**3,
+        # the smoothing's curvature, sum (d2 tau)^2 / h ~ h^2 int tau''^2, and the start term,
+        # (tau_0 - G)^2 / h: the same continuous terms
+        "curvature_weight": scenario.curvature_weight * factor**2,
+        "start_weight": scenario.start_weight / factor,
     })
 
 
@@ -143,7 +151,8 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
             guess = start if objective != "J0" else None
         else:
             guess = interpolate(solutions[-1], problem)
-        sol = problem.solve(objective, initial_guess=guess)
+        # every level minimises the level-0 weighted sum (the terms scaled as level 0 was)
+        sol = problem.solve(objective, initial_guess=guess, scaling=solutions[0] if solutions else None)
         sol.audit = audit(sol, problem.model)
         sol.info["audit"] = sol.audit.to_dict()
         log(f"[level {level}] {objective}: {sol.status}, {sol.iterations} iterations, {sol.solve_time:.1f} s; "

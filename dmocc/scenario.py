@@ -63,6 +63,16 @@ LANDING_STEPS = 4
 RAMP_STEPS = 4
 RAMP_STEP = 0.02
 LIFT_OFF_STEP = 0.05e-3
+# Two parts of the torque smoothing (``dmocc.grasp``), weights per step, measured with joint
+# damping at 30 + 30 nodes (the palmar pinch's J0 and J2): the torques' second differences
+# weighted CURVATURE_WEIGHT times their rate (without: torque oscillation 0.12-0.13 of the
+# forearm's range, RNEA max 0.13; weight 10: 0.09 and 0.09; 100: 0.07 and 0.07), and the start
+# torque's distance from gravity's weighted START_WEIGHT times one step of the rate (weight 1:
+# RNEA errors of 0.37-0.77 of a range at t = h/2 in the tip pinch; as a hard equality IPOPT
+# stalled). Per step, they tend to zero and to a constraint on finer grids: ``dmocc refine``
+# rescales them (f^2 and 1 / f) so that every level poses the same continuous problem
+CURVATURE_WEIGHT = 100.0
+START_WEIGHT = 100.0
 # the thesis grid (``--grid thesis``) is the thesis' formulation for comparison with its tables:
 # the per-step bounds of the 20-node grid under which it was measured (2026-12-17), no event
 # ramps and the thesis' undamped hand. The tip pinch's J0 there ends locally infeasible
@@ -117,6 +127,8 @@ class Scenario:
     ramp_steps: int = RAMP_STEPS
     ramp_step: float = RAMP_STEP
     lift_off_step: float = LIFT_OFF_STEP
+    curvature_weight: float = CURVATURE_WEIGHT
+    start_weight: float = START_WEIGHT
     joint_damping: bool = True  # the hand description's passive joint damping; False: none (the thesis' hand)
     edge_margin: float = EDGE_MARGIN
     thesis_nodes: tuple[int, int] | None = None
@@ -251,6 +263,8 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         ramp_steps=ramps,
         ramp_step=float(given("ramp_step", RAMP_STEP)),
         lift_off_step=float(given("lift_off_step", LIFT_OFF_STEP)),
+        curvature_weight=float(given("curvature_weight", CURVATURE_WEIGHT)),
+        start_weight=float(given("start_weight", START_WEIGHT)),
         joint_damping=bool(given("joint_damping", True)),
         edge_margin=float(given("edge_margin", EDGE_MARGIN)),
         thesis_nodes=tuple(v.thesis_nodes) if v.thesis_nodes else None,

@@ -148,6 +148,8 @@ class ScenarioFile(_Table):
     ramp_steps: Annotated[int, Field(strict=True, ge=0)] | None = None
     ramp_step: Positive | None = None
     lift_off_step: Positive | None = None
+    curvature_weight: NonNegative | None = None
+    start_weight: NonNegative | None = None
     joint_damping: Annotated[bool, Field(strict=True)] | None = None
     edge_margin: NonNegative | None = None
 

@@ -28,8 +28,8 @@ o_obj      (n_c, 3)         soft contacts only: the object-fixed tangent of eq. 
 Beyond the thesis, so that a solution is a motion a hand could make (``dmocc.audit``
 checks each from outside the OCP): the joints are damped (the hand description's passive
 joint damping, a discrete force in the DEL rows); the hand is at rest at its start, closure,
-lift-off and end, reaching and leaving each within ``j^2 ramp_step`` in the j-th step from it
-(``_event_ramps``); every joint and the object turn by at most
+lift-off and end, its speed growing from each at most as ``j^2 ramp_step`` per step at the j-th
+node from it (``_event_ramps``); every joint and the object turn by at most
 ``max_step_rotation`` per step and change that by at most ``max_step_acceleration`` from
 one step to the next, and that change by at most ``max_step_jerk`` (from rest and into rest); the contacts close at zero force and the
 object's support holds it for ``support_steps`` while the forces build up; from the closure
@@ -61,6 +61,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import qr
 
 from dmocc.lagrangian import damping_velocity, internal_constraints, object_mechanics, rigid_body_null_space
 from dmocc.program import GuessMismatch, MathematicalProgram
@@ -319,6 +320,37 @@ class GraspProblem:
             frame = self.obj.contact_frame(qo, rho_o[c, :].T, self.faces[c])
             rows += [ca.dot(n, frame[:, 1]), ca.dot(n, frame[:, 2])]
         return ca.vertcat(*rows)
+
+    def _independent_held_rows(self) -> tuple[list[int], list[int]]:
+        """The rows of ``_contact_rows(held=True)`` and of ``_alignment_rows`` that the
+        manipulation nodes keep: a largest independent set of them (a QR with column pivoting
+        of their Jacobian's transpose, in the hand's joint angles and the object's six motions,
+        at the closure posture). A planar hand, such as a parallel gripper whose joint axes are
+        all normal to one plane, holding an object across that plane has a row among them that
+        follows from the others at every posture in the plane: 10 rows of rank 9 for the test
+        gripper's pinch of a ball (``tests/test_unseen_gripper.py``). Kept in, the constraint
+        Jacobian is rank-deficient at every manipulation node, the multipliers are not
+        determined, and IPOPT crawled at violations of 1e-6 with a dual infeasibility of 3e4.
+        The human hands' rows have full rank (``test_contacts_after_closure_have_no_redundant_rows``)
+        and are all kept. Soft contacts are not reduced (their spin rows depend on the
+        object-fixed tangent, a variable without a value at the closure posture)."""
+        c = self.closure
+        theta, xi = ca.SX.sym("theta", self.model.nu), ca.SX.sym("xi", 6)
+        qo = self.q_obj_start + rigid_body_null_space(ca.DM(self.q_obj_start)) @ xi
+        q, rho, rho_o = self.model.Phi(theta), ca.DM(c["rho"]), ca.DM(c["rho_obj"])
+        o_obj = ca.DM(self.nc, 3) if self.rows == 4 else ca.DM(self.nc, 0)
+        held = self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)
+        aligned = self._alignment_rows(q, qo, rho, rho_o)
+        n_held, n_aligned = held.shape[0], aligned.shape[0]
+        if self.rows == 4:
+            return list(range(n_held)), list(range(n_aligned))
+        rows = ca.vertcat(held, aligned)
+        jac = np.asarray(ca.Function("j", [theta, xi], [ca.jacobian(rows, ca.vertcat(theta, xi))])(c["theta"], np.zeros(6)))
+        _, r, pivots = qr(jac.T, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(r))
+        rank = int(np.sum(diag > 1e-8 * max(diag.max(initial=0.0), 1e-300)))
+        keep = sorted(int(i) for i in pivots[:rank])
+        return [i for i in keep if i < n_held], [i - n_held for i in keep if i >= n_held]
 
     def _clearance_rows(self, q, qo) -> tuple:
         """The digits' collision geometry kept out of the object (rows >= lower): spheres
@@ -665,6 +697,7 @@ class GraspProblem:
         contact = (lam, rho, rho_o, o_obj, qo)
         # passive joint damping, per unit time of the node (the DEL rows are divided by it); at
         # the ends half a node, the hand at rest before the start and after the end
+        keep_contact, keep_alignment = self._independent_held_rows()
         D = ca.DM(self.damping)
         damp = D * damping_velocity(th_p, th, th_n, h_p, h)
         damp_start = 0.5 * D * damping_velocity(th, th, th_n, h, h)
@@ -678,12 +711,13 @@ class GraspProblem:
             "final": ca.Function("hand_final", [th_p, th, tau, h, *contact],
                                  [F["final"](q_p, q, P, tau, h, *contact) - damp_end]),
             "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
-                                   [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)]),
+                                   [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)[keep_contact]]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
             "landing": ca.Function("hand_landing", [th_p, th, rho],
                                    [_per_contact_sumsqr(F["points"](q, rho) - F["points"](q_p, rho), self.nc)]),
             "clearance": ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)]),
-            "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o], [F["alignment"](q, qo, rho, rho_o)]),
+            "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o],
+                                     [F["alignment"](q, qo, rho, rho_o)[keep_alignment]]),
         }
 
     def _build(self) -> None:
@@ -925,8 +959,14 @@ class GraspProblem:
     def _event_ramps(self, prog, theta, qo) -> None:
         """The hand at rest at its events, with a continuous acceleration: over the
         ``ramp_steps`` steps after the start and after the lift-off, and before the closure and
-        before the end, every joint turns by at most ``j^2 ramp_step`` in the j-th step from the
-        event, and at the lift-off the object's centre moves by at most ``j^2 lift_off_step``.
+        before the end, every joint's speed grows from the event at most as ``r t^2 / h^3`` (``r =
+        ramp_step``, ``h`` the step: ``j^2 r`` per step at the j-th node), and at the lift-off the
+        object's centre's at most as ``lift_off_step t^2 / h^3``. Each step is bounded by that
+        bound's integral over it, ``(j^3 - (j - 1)^3) / 3`` times the per-step value: the same
+        continuous bound at every grid (``dmocc.refine``). Bounding the j-th step by the value at
+        its end, ``j^2 r``, let a coarse grid move up to 3 times faster than the bound in the
+        first step and 1.2-1.5 times in the next ones; with the ramps active (the durations at
+        their bounds) J2 then rose by 5-6 % from 60 to 120 nodes per phase, and 10 % from 30.
 
         A hand reaching to grasp slows down onto the object and starts a lift from rest; on the
         grid the same bounds keep the velocity kinks out of the events: the damped digits that
@@ -944,12 +984,12 @@ class GraspProblem:
         for name, first, direction in events:
             for j in range(1, L + 1):
                 n = first + direction * (j - 1)
-                bound = j * j * ramp
+                bound = _ramp(j) * ramp
                 prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -bound, bound, group=f"rest at the {name}",
                                     label=f"step {n}")
         for j in range(1, L + 1):
             n = k + S + j - 1
-            prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (j * j * sc.lift_off_step) ** 2,
+            prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (_ramp(j) * sc.lift_off_step) ** 2,
                                 group="lift-off", label=f"step {n}")
 
     def _potential_gradient(self) -> np.ndarray:
@@ -1290,6 +1330,12 @@ def _elastic_slack(prog, n: int, label: str):
 def _per_contact_sumsqr(v, nc: int):
     """``|v_c|^2`` of each contact's 3-vector in ``v`` (3 nc rows)."""
     return ca.vertcat(*[ca.sumsqr(v[3 * c:3 * c + 3]) for c in range(nc)])
+
+
+def _ramp(j: int) -> float:
+    """The j-th step's share of a speed bound growing as ``t^2`` (``j^2`` per step at the j-th
+    node): its integral over the step, ``(j^3 - (j - 1)^3) / 3``."""
+    return (j**3 - (j - 1) ** 3) / 3.0
 
 
 def _step_change(a, b, c):

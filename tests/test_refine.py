@@ -41,3 +41,20 @@ def test_the_interpolated_solution_fits_the_finer_grid_and_keeps_the_coarse_node
     np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
     same = compare(sol, sol)
     assert same.joint_rms == 0.0 and same.torque_max == 0.0 and all(v == 0.0 for v in same.objectives.values())
+
+
+def test_the_event_ramps_bound_each_step_by_the_speed_bounds_integral(tip_pinch_j0):
+    """The j-th step after the start may turn a joint by the integral over the step of the
+    speed bound ramp_step t^2 / h^3 (scipy's quad, the reference), not by its value at the
+    step's end (j^2 ramp_step): the same continuous bound at every grid."""
+    from scipy.integrate import quad
+
+    problem, _ = tip_pinch_j0
+    prog, sc = problem.program, problem.scenario
+    ramp = np.radians(sc.ramp_step)
+    rows = [(c, ub) for c, ub in zip(prog._constraints, prog._ubg) if c.group == "rest at the start"]
+    assert [c.label for c, _ in rows] == [f"step {j}" for j in range(sc.ramp_steps)]
+    for j, (_, ub) in enumerate(rows, start=1):
+        integral = quad(lambda t: ramp * t**2, j - 1, j)[0]  # in steps: h = 1
+        np.testing.assert_allclose(ub, integral, rtol=1e-12)
+        assert ub[0] < j * j * ramp

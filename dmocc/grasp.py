@@ -28,8 +28,8 @@ o_obj      (n_c, 3)         soft contacts only: the object-fixed tangent of eq. 
 Beyond the thesis, so that a solution is a motion a hand could make (``dmocc.audit``
 checks each from outside the OCP): the joints are damped (the hand description's passive
 joint damping, a discrete force in the DEL rows); the hand is at rest at its start, closure,
-lift-off and end, its speed growing from each at most as ``j^2 ramp_step`` per step at the j-th
-node from it (``_event_ramps``); every joint and the object turn by at most
+lift-off and end, reaching and leaving each within ``j^2 ramp_step`` in the j-th step from it
+(``_event_ramps``); every joint and the object turn by at most
 ``max_step_rotation`` per step and change that by at most ``max_step_acceleration`` from
 one step to the next, and that change by at most ``max_step_jerk`` (from rest and into rest); the contacts close at zero force and the
 object's support holds it for ``support_steps`` while the forces build up; from the closure
@@ -697,7 +697,15 @@ class GraspProblem:
         contact = (lam, rho, rho_o, o_obj, qo)
         # passive joint damping, per unit time of the node (the DEL rows are divided by it); at
         # the ends half a node, the hand at rest before the start and after the end
+        # the rows that hold the object after closure, without dependent ones (none but for
+        # planar or overconstrained hands: then a largest independent set)
         keep_contact, keep_alignment = self._independent_held_rows()
+        held_rows = self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)
+        aligned_rows = F["alignment"](q, qo, rho, rho_o)
+        if len(keep_contact) < held_rows.shape[0]:
+            held_rows = held_rows[keep_contact]
+        if len(keep_alignment) < aligned_rows.shape[0]:
+            aligned_rows = aligned_rows[keep_alignment]
         D = ca.DM(self.damping)
         damp = D * damping_velocity(th_p, th, th_n, h_p, h)
         damp_start = 0.5 * D * damping_velocity(th, th, th_n, h, h)
@@ -710,14 +718,12 @@ class GraspProblem:
             "initial": ca.Function("hand_initial", [th, th_n, tau, h], [F["initial"](q, q_n, P, tau, h) - damp_start]),
             "final": ca.Function("hand_final", [th_p, th, tau, h, *contact],
                                  [F["final"](q_p, q, P, tau, h, *contact) - damp_end]),
-            "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj],
-                                   [self._contact_rows(q, qo, rho, rho_o, o_obj, held=True)[keep_contact]]),
+            "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj], [held_rows]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
             "landing": ca.Function("hand_landing", [th_p, th, rho],
                                    [_per_contact_sumsqr(F["points"](q, rho) - F["points"](q_p, rho), self.nc)]),
             "clearance": ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)]),
-            "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o],
-                                     [F["alignment"](q, qo, rho, rho_o)[keep_alignment]]),
+            "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o], [aligned_rows]),
         }
 
     def _build(self) -> None:
@@ -959,14 +965,10 @@ class GraspProblem:
     def _event_ramps(self, prog, theta, qo) -> None:
         """The hand at rest at its events, with a continuous acceleration: over the
         ``ramp_steps`` steps after the start and after the lift-off, and before the closure and
-        before the end, every joint's speed grows from the event at most as ``r t^2 / h^3`` (``r =
-        ramp_step``, ``h`` the step: ``j^2 r`` per step at the j-th node), and at the lift-off the
-        object's centre's at most as ``lift_off_step t^2 / h^3``. Each step is bounded by that
-        bound's integral over it, ``(j^3 - (j - 1)^3) / 3`` times the per-step value: the same
-        continuous bound at every grid (``dmocc.refine``). Bounding the j-th step by the value at
-        its end, ``j^2 r``, let a coarse grid move up to 3 times faster than the bound in the
-        first step and 1.2-1.5 times in the next ones; with the ramps active (the durations at
-        their bounds) J2 then rose by 5-6 % from 60 to 120 nodes per phase, and 10 % from 30.
+        before the end, every joint turns by at most ``j^2 ramp_step`` in the j-th step from the
+        event, and at the lift-off the object's centre moves by at most ``j^2 lift_off_step``;
+        with ``ramp_substeps = m`` the j-th bound holds over the m steps ``m (j - 1) + 1 .. m j``
+        (``dmocc.refine``: the default grid's bounds on speed, on a grid m times finer).
 
         A hand reaching to grasp slows down onto the object and starts a lift from rest; on the
         grid the same bounds keep the velocity kinks out of the events: the damped digits that
@@ -984,12 +986,12 @@ class GraspProblem:
         for name, first, direction in events:
             for j in range(1, L + 1):
                 n = first + direction * (j - 1)
-                bound = _ramp(j) * ramp
+                bound = _ramp(j, sc.ramp_substeps) * ramp
                 prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -bound, bound, group=f"rest at the {name}",
                                     label=f"step {n}")
         for j in range(1, L + 1):
             n = k + S + j - 1
-            prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (_ramp(j) * sc.lift_off_step) ** 2,
+            prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (_ramp(j, sc.ramp_substeps) * sc.lift_off_step) ** 2,
                                 group="lift-off", label=f"step {n}")
 
     def _potential_gradient(self) -> np.ndarray:
@@ -1332,10 +1334,10 @@ def _per_contact_sumsqr(v, nc: int):
     return ca.vertcat(*[ca.sumsqr(v[3 * c:3 * c + 3]) for c in range(nc)])
 
 
-def _ramp(j: int) -> float:
-    """The j-th step's share of a speed bound growing as ``t^2`` (``j^2`` per step at the j-th
-    node): its integral over the step, ``(j^3 - (j - 1)^3) / 3``."""
-    return (j**3 - (j - 1) ** 3) / 3.0
+def _ramp(j: int, substeps: int) -> int:
+    """The j-th step's bound from an event in units of the ramp step: ``i^2`` for the i-th
+    speed bound, each held over ``substeps`` steps."""
+    return ((j + substeps - 1) // substeps) ** 2
 
 
 def _step_change(a, b, c):

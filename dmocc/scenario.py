@@ -55,18 +55,19 @@ SUPPORT_STEPS = 9
 LANDING_STEP = 0.5e-3 * (2.0 / 3.0) ** 2
 LANDING_STEPS = 4
 # The hand at rest at its events (``dmocc.grasp.GraspProblem._event_ramps``): over RAMP_STEPS
-# steps after the start and the lift-off and before the closure and the end, every joint's
-# speed grows at most as j^2 RAMP_STEP deg per step at the j-th node from the event (0.96 deg per
-# step, 1 rad/s, at the fourth) and the object's at the lift-off as j^2 LIFT_OFF_STEP m (0.8
-# mm, 5 cm/s, at the fourth), each step bounded by the integral over it (the j-th by
-# (j^3 - (j-1)^3) / 3 times: 0.02, 0.14, 0.38 and 0.74 deg). Assumed: without ramps the
-# velocity kinks at the events were 0.13-0.21 of a torque range off the RNEA; with the j-th
-# step bounded by j^2 x 0.02 deg they went (measured so, 2026-12-19). With the integrals of
-# that bound (0.0067 deg in the first step) the start's torque was off the RNEA by 0.101 of the
-# thumb's range at t = h / 2 (tip pinch J4; 0.108 at 0.028 deg, 0.076 at 0.06 deg: the first
-# step 0.02 deg again)
+# steps after the start and the lift-off and before the closure and the end, the j-th step from
+# the event turns every joint by at most j^2 RAMP_STEP deg (0.32 deg, 0.33 rad/s, in the fourth)
+# and moves the object by at most j^2 LIFT_OFF_STEP m at the lift-off (0.8 mm, 5 cm/s, in the
+# fourth); assumed, the smallest that removed the velocity kinks at the events (RNEA max
+# 0.13-0.21 of a torque range there without them). ``ramp_substeps`` (default 1) makes each of
+# those speed bounds hold over that many steps: ``dmocc refine`` poses the default grid's
+# staircase of speed bounds on its finer grids. Measured against it (2026-12-19): each step
+# bounded by the integral of a speed bound growing as t^2 (the same bound at every grid) made
+# the refinement converge as well, but put the start's torque 0.100-0.109 of a thumb or wrist
+# torque range off the RNEA at t = h / 2 in 2-3 of the 20 chapter-5 solves (ramp_step 0.02 and
+# 0.06 deg; 0.082 at most with these ramps)
 RAMP_STEPS = 4
-RAMP_STEP = 0.06
+RAMP_STEP = 0.02
 LIFT_OFF_STEP = 0.05e-3
 # Two parts of the torque smoothing (``dmocc.grasp``), weights per step, measured with joint
 # damping at 30 + 30 nodes (the palmar pinch's J0 and J2): the torques' second differences
@@ -131,6 +132,7 @@ class Scenario:
     landing_steps: int = LANDING_STEPS  # reaching steps before closure over which the contact points decelerate
     ramp_steps: int = RAMP_STEPS
     ramp_step: float = RAMP_STEP
+    ramp_substeps: int = 1
     lift_off_step: float = LIFT_OFF_STEP
     curvature_weight: float = CURVATURE_WEIGHT
     start_weight: float = START_WEIGHT
@@ -267,6 +269,7 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         landing_steps=landing,
         ramp_steps=ramps,
         ramp_step=float(given("ramp_step", RAMP_STEP)),
+        ramp_substeps=given("ramp_substeps", 1),
         lift_off_step=float(given("lift_off_step", LIFT_OFF_STEP)),
         curvature_weight=float(given("curvature_weight", CURVATURE_WEIGHT)),
         start_weight=float(given("start_weight", START_WEIGHT)),

@@ -147,6 +147,7 @@ class ScenarioFile(_Table):
     landing_steps: Annotated[int, Field(strict=True, ge=1)] | None = None
     ramp_steps: Annotated[int, Field(strict=True, ge=0)] | None = None
     ramp_step: Positive | None = None
+    ramp_substeps: Annotated[int, Field(strict=True, ge=1)] | None = None
     lift_off_step: Positive | None = None
     curvature_weight: NonNegative | None = None
     start_weight: NonNegative | None = None

@@ -10,26 +10,32 @@ from dmocc.refine import compare, interpolate, refined
 
 def test_a_refined_scenario_keeps_the_rates_of_its_per_step_bounds(tip_pinch_j0):
     """Twice the nodes: a velocity bound per step halves, an acceleration bound quarters, the
-    jerk bound and the j^2 event ramps (a jerk) an eighth; the support, landing and ramps
-    last as long (twice the steps); the smoothing's curvature weighs 4 times, its start term half."""
+    jerk bound an eighth; each event ramp's speed bound holds over two steps of half its
+    displacement; the support, landing and ramps last as long (twice the steps); the smoothing's
+    curvature weighs 4 times, its start term half."""
     problem, _ = tip_pinch_j0
     sc = problem.scenario
     fine = refined(sc, 2)
     assert (fine.nodes_reaching, fine.nodes_manipulation) == (2 * sc.nodes_reaching, 2 * sc.nodes_manipulation)
     for key, power in (("max_step_rotation", 1), ("max_step_acceleration", 2), ("max_step_jerk", 3),
-                       ("landing_step", 2), ("ramp_step", 3), ("lift_off_step", 3)):
+                       ("landing_step", 2), ("ramp_step", 1), ("lift_off_step", 1)):
         assert getattr(fine, key) == pytest.approx(getattr(sc, key) / 2**power), key
-    for key in ("support_steps", "landing_steps", "ramp_steps"):
+    for key in ("support_steps", "landing_steps", "ramp_steps", "ramp_substeps"):
         assert getattr(fine, key) == 2 * getattr(sc, key), key
     # the smoothing's per-step weights: sum (d2 tau)^2 / h and (tau_0 - G)^2 / h as the same integrals
     assert (fine.curvature_weight, fine.start_weight) == (4 * sc.curvature_weight, sc.start_weight / 2)
 
 
-def test_the_interpolated_solution_fits_the_finer_grid_and_keeps_the_coarse_nodes(tip_pinch_j0):
+@pytest.fixture(scope="module")
+def fine_tip_pinch(tip_pinch_j0):
+    return refined(tip_pinch_j0[0].scenario, 2).problem()
+
+
+def test_the_interpolated_solution_fits_the_finer_grid_and_keeps_the_coarse_nodes(tip_pinch_j0, fine_tip_pinch):
     """Packed into the 2N program without a mismatch; at the coarse nodes the joints and
     torques are the coarse ones, so ``compare`` of the solution with itself measures zero."""
     problem, sol = tip_pinch_j0
-    fine = refined(problem.scenario, 2).problem()
+    fine = fine_tip_pinch
     values = interpolate(sol, fine)
     x = fine.program.pack(values)
     assert x.shape == (fine.program.num_vars,)
@@ -43,18 +49,21 @@ def test_the_interpolated_solution_fits_the_finer_grid_and_keeps_the_coarse_node
     assert same.joint_rms == 0.0 and same.torque_max == 0.0 and all(v == 0.0 for v in same.objectives.values())
 
 
-def test_the_event_ramps_bound_each_step_by_the_speed_bounds_integral(tip_pinch_j0):
-    """The j-th step after the start may turn a joint by the integral over the step of the
-    speed bound ramp_step t^2 / h^3 (scipy's quad, the reference), not by its value at the
-    step's end (j^2 ramp_step): the same continuous bound at every grid."""
-    from scipy.integrate import quad
 
-    problem, _ = tip_pinch_j0
-    prog, sc = problem.program, problem.scenario
-    ramp = np.radians(sc.ramp_step)
-    rows = [(c, ub) for c, ub in zip(prog._constraints, prog._ubg) if c.group == "rest at the start"]
-    assert [c.label for c, _ in rows] == [f"step {j}" for j in range(sc.ramp_steps)]
-    for j, (_, ub) in enumerate(rows, start=1):
-        integral = quad(lambda t: ramp * t**2, j - 1, j)[0]  # in steps: h = 1
-        np.testing.assert_allclose(ub, integral, rtol=1e-12)
-        assert ub[0] < j * j * ramp
+def _ramp_bounds(problem, event: str) -> list[float]:
+    prog = problem.program
+    return [float(ub[0]) for c, ub in zip(prog._constraints, prog._ubg) if c.group == f"rest at the {event}"]
+
+
+def test_the_finer_grid_poses_the_default_grids_ramps(tip_pinch_j0, fine_tip_pinch):
+    """Each event ramp bounds the speed step by step (j^2 ramp_step in the j-th step); twice
+    the nodes keep each of those speed bounds over two steps of half the length, so the finer
+    grid's ramps allow what the default grid's do, no less (bounding the j-th fine step by
+    j^2 ramp_step / 8 instead made the coarse grids faster than the fine ones near the events)."""
+    coarse, fine = tip_pinch_j0[0], fine_tip_pinch
+    for event in ("start", "closure", "lift-off", "end"):
+        b_c, b_f = _ramp_bounds(coarse, event), _ramp_bounds(fine, event)
+        assert len(b_f) == 2 * len(b_c) == 2 * coarse.scenario.ramp_steps
+        np.testing.assert_allclose(b_c, [j * j * np.radians(coarse.scenario.ramp_step) for j in range(1, len(b_c) + 1)],
+                                   rtol=1e-15)
+        np.testing.assert_allclose(b_f, np.repeat(b_c, 2) / 2, rtol=1e-15)  # speed: bound / step length

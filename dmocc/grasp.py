@@ -966,9 +966,12 @@ class GraspProblem:
         """The hand at rest at its events, with a continuous acceleration: over the
         ``ramp_steps`` steps after the start and after the lift-off, and before the closure and
         before the end, every joint turns by at most ``j^2 ramp_step`` in the j-th step from the
-        event, and at the lift-off the object's centre moves by at most ``j^2 lift_off_step``;
-        with ``ramp_substeps = m`` the j-th bound holds over the m steps ``m (j - 1) + 1 .. m j``
-        (``dmocc.refine``: the default grid's bounds on speed, on a grid m times finer).
+        event, and at the lift-off the object's centre moves by at most ``j^2 lift_off_step``:
+        the integrals over the steps of a speed bound that grows smoothly from the event
+        (``_ramp``), so that a grid ``ramp_substeps`` times finer (``dmocc.refine``) poses the
+        same bound. (Holding each step's bound over the finer grid's steps instead, a staircase
+        of speed bounds, made the finer grids decelerate at its steps: the lateral pinch's J2
+        rose by 10 % and 5 % from 30 to 60 to 120 nodes.)
 
         A hand reaching to grasp slows down onto the object and starts a lift from rest; on the
         grid the same bounds keep the velocity kinks out of the events: the damped digits that
@@ -1334,10 +1337,16 @@ def _per_contact_sumsqr(v, nc: int):
     return ca.vertcat(*[ca.sumsqr(v[3 * c:3 * c + 3]) for c in range(nc)])
 
 
-def _ramp(j: int, substeps: int) -> int:
-    """The j-th step's bound from an event in units of the ramp step: ``i^2`` for the i-th
-    speed bound, each held over ``substeps`` steps."""
-    return ((j + substeps - 1) // substeps) ** 2
+def _ramp(j: int, substeps: int) -> float:
+    """The bound of the j-th step from an event, in ramp steps: the integral over the step of
+    the speed bound ``t^2 + t + 1/6`` (``t`` in default steps, ``substeps`` steps per default
+    step), ``F(j / m) - F((j - 1) / m)`` with ``F(t) = t (t + 1) (2 t + 1) / 6``. On the default
+    grid that is ``j^2`` exactly (``F(j)`` is the sum of the first ``j`` squares); on a finer
+    one (``dmocc.refine``) the same bound on speed."""
+    def F(t: float) -> float:
+        return t * (t + 1.0) * (2.0 * t + 1.0) / 6.0
+
+    return F(j / substeps) - F((j - 1) / substeps)
 
 
 def _step_change(a, b, c):

@@ -7,11 +7,8 @@ interpolated onto the finer grid (:func:`interpolate`). The bounds that are per 
 rescaled so that every level poses the same continuous problem, for ``f = 2^level``: the
 rotation per step (a velocity bound) by ``1 / f``, its change (an acceleration bound) by
 ``1 / f^2``, the jerk bound by ``1 / f^3``, the landing bound (a deceleration) by ``1 / f^2``
-over ``f`` times the steps, the event ramps' speed bounds (``j^2`` times a step bound in the
-j-th step) each held over ``f`` steps of ``1 / f`` the bound (the default grid's staircase of
-speed bounds: bounded at the end of each step instead, ``j^2 ramp_step / f^3`` in the j-th of
-``f`` times the steps, the coarser grids could move faster than the finer ones near the
-events, where the ramps bind, and J2 rose by 5-6 % from 60 to 120 nodes), the support steps by ``f``, and the smoothing's weights per step
+over ``f`` times the steps, the event ramps over ``f`` times the steps of the same smooth
+speed bound (``ramp_substeps``; ``dmocc.grasp._ramp``), the support steps by ``f``, and the smoothing's weights per step
 (its curvature part by ``f^2``, its start part by ``1 / f``). Every level minimises the weighted sum
 level 0 minimised: its objective and smoothing terms keep level 0's scaling (otherwise scaled
 by their values at each level's start, they weighed the smoothing against J2 up to twice as
@@ -71,12 +68,11 @@ def refined(scenario: Scenario, factor: int) -> Scenario:
         "support_steps": scenario.support_steps * factor,
         "landing_step": scenario.landing_step / factor**2,
         "landing_steps": scenario.landing_steps * factor,
-        # the event ramps: the j-th speed bound (j^2 ramp_step per step) over f steps, each
-        # step 1 / f as long
+        # the event ramps: the same speed bound, integrated over steps 1 / f as long
         "ramp_steps": scenario.ramp_steps * factor,
         "ramp_substeps": scenario.ramp_substeps * factor,
-        "ramp_step": scenario.ramp_step / factor,
-        "lift_off_step": scenario.lift_off_step / factor,
+        "ramp_step": scenario.ramp_step,
+        "lift_off_step": scenario.lift_off_step,
         # the smoothing's curvature, sum (d2 tau)^2 / h ~ h^2 int tau''^2, and the start term,
         # (tau_0 - G)^2 / h: the same continuous terms
         "curvature_weight": scenario.curvature_weight * factor**2,

@@ -59,13 +59,13 @@ LANDING_STEPS = 4
 # the event turns every joint by at most j^2 RAMP_STEP deg (0.32 deg, 0.33 rad/s, in the fourth)
 # and moves the object by at most j^2 LIFT_OFF_STEP m at the lift-off (0.8 mm, 5 cm/s, in the
 # fourth); assumed, the smallest that removed the velocity kinks at the events (RNEA max
-# 0.13-0.21 of a torque range there without them). ``ramp_substeps`` (default 1) makes each of
-# those speed bounds hold over that many steps: ``dmocc refine`` poses the default grid's
-# staircase of speed bounds on its finer grids. Measured against it (2026-12-19): each step
-# bounded by the integral of a speed bound growing as t^2 (the same bound at every grid) made
-# the refinement converge as well, but put the start's torque 0.100-0.109 of a thumb or wrist
-# torque range off the RNEA at t = h / 2 in 2-3 of the 20 chapter-5 solves (ramp_step 0.02 and
-# 0.06 deg; 0.082 at most with these ramps)
+# 0.13-0.21 of a torque range there without them). The j^2 are the integrals over the steps of
+# a speed bound that grows smoothly from the event (``dmocc.grasp._ramp``); ``ramp_substeps``
+# (default 1) integrates it over that many steps per default step (``dmocc refine``). Measured
+# against it (2026-12-19): with a speed bound growing as t^2 from rest (each step 1/3, 7/3, 19/3,
+# 37/3 times ramp_step) the start's torque was 0.100-0.109 of a thumb or wrist torque range off
+# the RNEA at t = h / 2 in 1-3 of the 20 chapter-5 solves (ramp_step 0.02 and 0.06 deg; 0.082 at
+# most with these ramps)
 RAMP_STEPS = 4
 RAMP_STEP = 0.02
 LIFT_OFF_STEP = 0.05e-3

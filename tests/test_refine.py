@@ -10,15 +10,15 @@ from dmocc.refine import compare, interpolate, refined
 
 def test_a_refined_scenario_keeps_the_rates_of_its_per_step_bounds(tip_pinch_j0):
     """Twice the nodes: a velocity bound per step halves, an acceleration bound quarters, the
-    jerk bound an eighth; each event ramp's speed bound holds over two steps of half its
-    displacement; the support, landing and ramps last as long (twice the steps); the smoothing's
-    curvature weighs 4 times, its start term half."""
+    jerk bound an eighth; the event ramps keep their step (in default steps: ramp_substeps); the
+    support, landing and ramps last as long (twice the steps); the smoothing's curvature weighs 4
+    times, its start term half."""
     problem, _ = tip_pinch_j0
     sc = problem.scenario
     fine = refined(sc, 2)
     assert (fine.nodes_reaching, fine.nodes_manipulation) == (2 * sc.nodes_reaching, 2 * sc.nodes_manipulation)
     for key, power in (("max_step_rotation", 1), ("max_step_acceleration", 2), ("max_step_jerk", 3),
-                       ("landing_step", 2), ("ramp_step", 1), ("lift_off_step", 1)):
+                       ("landing_step", 2), ("ramp_step", 0), ("lift_off_step", 0)):
         assert getattr(fine, key) == pytest.approx(getattr(sc, key) / 2**power), key
     for key in ("support_steps", "landing_steps", "ramp_steps", "ramp_substeps"):
         assert getattr(fine, key) == 2 * getattr(sc, key), key
@@ -56,14 +56,19 @@ def _ramp_bounds(problem, event: str) -> list[float]:
 
 
 def test_the_finer_grid_poses_the_default_grids_ramps(tip_pinch_j0, fine_tip_pinch):
-    """Each event ramp bounds the speed step by step (j^2 ramp_step in the j-th step); twice
-    the nodes keep each of those speed bounds over two steps of half the length, so the finer
-    grid's ramps allow what the default grid's do, no less (bounding the j-th fine step by
-    j^2 ramp_step / 8 instead made the coarse grids faster than the fine ones near the events)."""
+    """The event ramps bound the j-th step by j^2 ramp_step on the default grid: the integrals
+    over its steps of the speed bound t^2 + t + 1/6 (t in steps; scipy's quad, the reference).
+    Twice the nodes integrate the same bound over steps half as long, so each pair of fine
+    steps may move what the coarse step may (a staircase of the coarse speed bounds instead made
+    the fine grids decelerate at its steps)."""
+    from scipy.integrate import quad
+
     coarse, fine = tip_pinch_j0[0], fine_tip_pinch
+    ramp = np.radians(coarse.scenario.ramp_step)
     for event in ("start", "closure", "lift-off", "end"):
         b_c, b_f = _ramp_bounds(coarse, event), _ramp_bounds(fine, event)
         assert len(b_f) == 2 * len(b_c) == 2 * coarse.scenario.ramp_steps
-        np.testing.assert_allclose(b_c, [j * j * np.radians(coarse.scenario.ramp_step) for j in range(1, len(b_c) + 1)],
-                                   rtol=1e-15)
-        np.testing.assert_allclose(b_f, np.repeat(b_c, 2) / 2, rtol=1e-15)  # speed: bound / step length
+        assert b_c == [j * j * ramp for j in range(1, len(b_c) + 1)]  # exactly, as before refinement existed
+        speed = [quad(lambda t: ramp * (t * t + t + 1.0 / 6.0), (i - 1) / 2, i / 2)[0] for i in range(1, len(b_f) + 1)]
+        np.testing.assert_allclose(b_f, speed, rtol=1e-12)
+        np.testing.assert_allclose(np.add.reduceat(b_f, range(0, len(b_f), 2)), b_c, rtol=1e-12)

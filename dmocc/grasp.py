@@ -695,8 +695,6 @@ class GraspProblem:
         o_obj = ca.SX.sym("o_obj", self.nc, 3) if self.rows == 4 else ca.SX(self.nc, 0)
         qo = ca.SX.sym("qo", 12)
         contact = (lam, rho, rho_o, o_obj, qo)
-        # passive joint damping, per unit time of the node (the DEL rows are divided by it); at
-        # the ends half a node, the hand at rest before the start and after the end
         # the rows that hold the object after closure, without dependent ones (none but for
         # planar or overconstrained hands: then a largest independent set)
         keep_contact, keep_alignment = self._independent_held_rows()
@@ -706,6 +704,8 @@ class GraspProblem:
             held_rows = held_rows[keep_contact]
         if len(keep_alignment) < aligned_rows.shape[0]:
             aligned_rows = aligned_rows[keep_alignment]
+        # passive joint damping, per unit time of the node (the DEL rows are divided by it); at
+        # the ends half a node, the hand at rest before the start and after the end
         D = ca.DM(self.damping)
         damp = D * damping_velocity(th_p, th, th_n, h_p, h)
         damp_start = 0.5 * D * damping_velocity(th, th, th_n, h, h)
@@ -1223,6 +1223,9 @@ class GraspProblem:
         weights carry over; J3 sums over the manipulation nodes (eq. 4.49), so its weight is
         divided by the ratio of the node counts."""
         mult = getattr(solution, "multipliers", None) or {}
+        if getattr(solution, "scenario", None) != self.scenario.name:
+            raise ValueError(f"scaling: the solution is of scenario {getattr(solution, 'scenario', None)!r}, "
+                             f"not {self.scenario.name!r}")
         if not {"weights", "scaled_weights", "smoothing"} <= set(mult):
             raise ValueError(f"scaling: the solution of {getattr(solution, 'scenario', '?')} / "
                              f"{getattr(solution, 'objective', '?')} carries no weights (saved without multipliers?)")

@@ -381,7 +381,7 @@ def test_a_solve_on_another_grid_keeps_the_scaling_of_its_solution(tip_pinch):
     """dmocc.refine: every level minimises level 0's weighted sum. With ``scaling=`` a
     solution on another grid, the objective weights and the smoothing weights are that
     solution's, J3's divided by the ratio of the manipulation node counts (J3 sums over the
-    nodes, eq. 4.49); a solution of another objective is refused, naming both weightings."""
+    nodes, eq. 4.49); a solution of another objective or scenario is refused, naming both."""
     problem, sol0 = tip_pinch
     coarse = dataclasses.replace(sol0, objective="J3", info={**sol0.info, "N_m": 14}, multipliers={
         **sol0.multipliers, "weights": np.eye(5)[3], "scaled_weights": np.array([0.0, 0.0, 0.0, 7.0, 0.0]),
@@ -392,3 +392,6 @@ def test_a_solve_on_another_grid_keeps_the_scaling_of_its_solution(tip_pinch):
     np.testing.assert_array_equal(w[5:7], [2.0, 3.0])
     with pytest.raises(ValueError, match=r"scaling: the solution minimised the weights \[1\.0, 0\.0, 0\.0, 0\.0, 0\.0\]"):
         problem.solve("J3", initial_guess=sol0, scaling=sol0, options={"max_iter": 1})
+    with pytest.raises(ValueError, match=r"scaling: the solution is of scenario 'palmar_pinch', not 'tip_pinch_hard'"):
+        problem.solve("J3", initial_guess=sol0, scaling=dataclasses.replace(coarse, scenario="palmar_pinch"),
+                      options={"max_iter": 1})

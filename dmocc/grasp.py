@@ -226,7 +226,9 @@ class GraspProblem:
         self.upper = model.pin_model.upperPositionLimit.copy()
         self.arm = np.array([roles[n] in ("base", "arm", "wrist") for n in self.joint_names])
         self.forearm = np.array([roles[n] == "arm" for n in self.joint_names])
-        self.obj_mech = object_mechanics(self.obj, model.gravity)
+        # the object's mechanics per unit mass (its mass matrix and weight are linear in the
+        # mass, a parameter of the program: ``_numbers``)
+        self.obj_mech = object_mechanics(object_from_spec({**sc.object, "mass": 1.0}), model.gravity)
         self.faces = [c.face or default_face(self.obj) for c in sc.contacts]
         self.edge_margins = self._edge_margins()
         self.obj_rotation = orientation_from_spec(sc.object)
@@ -602,6 +604,7 @@ class GraspProblem:
         rho, rho_o = ca.SX.sym("rho", nc, 3), ca.SX.sym("rho_obj", nc, 3)
         o_obj = ca.SX.sym("o_obj", nc, 3) if self.rows == 4 else ca.SX(nc, 0)
         qo_p, qo, qo_n = ca.SX.sym("qo_prev", 12), ca.SX.sym("qo", 12), ca.SX.sym("qo_next", 12)
+        mass, mu, gamma = ca.SX.sym("mass"), ca.SX.sym("friction"), ca.SX.sym("torsional_friction")
         om = self.obj_mech
         q_th = model.Phi(th)
         phi = ca.Function("phi", [th], [q_th, ca.jacobian(q_th, th)])
@@ -636,16 +639,15 @@ class GraspProblem:
             "initial": ca.Function("initial", [q, q_n, P, tau, h], [initial / h]),
             "final": ca.Function("final", [q_p, q, P, tau, h, lam, rho, rho_o, o_obj, qo],
                                  [(final - h / 2 * hand_force) / h]),
-            "obj_del": ca.Function("obj_del", [qo_p, qo, qo_n, h, q, lam, rho, rho_o, o_obj],
-                                   [(om.del_residual(qo_p, qo, qo_n, none, none, h, h) - h * obj_force) / h]),
-            "obj_final": ca.Function("obj_final", [qo_p, qo, h, q, lam, rho, rho_o, o_obj],
-                                     [(om.final_momentum_residual(qo_p, qo, ca.DM.zeros(6), none, h)
+            "obj_del": ca.Function("obj_del", [qo_p, qo, qo_n, h, q, lam, rho, rho_o, o_obj, mass],
+                                   [(mass * om.del_residual(qo_p, qo, qo_n, none, none, h, h) - h * obj_force) / h]),
+            "obj_final": ca.Function("obj_final", [qo_p, qo, h, q, lam, rho, rho_o, o_obj, mass],
+                                     [(mass * om.final_momentum_residual(qo_p, qo, ca.DM.zeros(6), none, h)
                                        - h / 2 * obj_force) / h]),
             "contact": ca.Function("contact", [q, qo, rho, rho_o, o_obj], [g]),
             "contact_jacobians": ca.Function("contact_jacobians", [q, qo, rho, rho_o, o_obj], [gq, go]),
         }
         fn, cone, tors = [], [], []
-        mu = self.scenario.friction
         for c in range(nc):
             lc = lam[self.rows * c:self.rows * c + self.rows]
             force = lc[0:3]
@@ -661,9 +663,8 @@ class GraspProblem:
                 # in N^2 like the cone: f_n^2 - (m_n / gamma)^2 >= EPS^2. Written as gamma^2 f_n^2 -
                 # m_n^2, its gradient was gamma^2 = 4e-6 times the cone's, and Newton steps could not
                 # close a 1e-9 violation of it near the apex (tip_pinch_soft J3)
-                gamma = self.scenario.torsional_friction
                 tors.append(fnc**2 - (lc[3] / gamma) ** 2 - _CONE_EPS**2)
-        f["forces"] = ca.Function("forces", [qo, lam, rho_o],
+        f["forces"] = ca.Function("forces", [qo, lam, rho_o, mu, gamma],
                                   [ca.vertcat(*fn), ca.vertcat(*cone), ca.vertcat(*tors) if tors else ca.SX(0, 1)])
         gaps, points = [], []
         q_ini = ca.DM(self.q_obj_start)
@@ -735,22 +736,25 @@ class GraspProblem:
         hi_t = np.tile(self.upper, (N + 1, 1))
         lo_t[0] = hi_t[0] = self.theta_start
         theta = prog.new_variables("theta", (N + 1, nu), lo_t, hi_t)
-        tmax = self.torque_bounds
-        tau = prog.new_variables("tau", (N + 1, nu), -np.tile(tmax, (N + 1, 1)), np.tile(tmax, (N + 1, 1)))
-        T = prog.new_variables("T", (2,), sc.duration_bounds[0], sc.duration_bounds[1], sc.duration_initial)
-        qo_lo, qo_hi = np.full((nm, 12), -3.0), np.full((nm, 12), 3.0)
-        lo_final, hi_final = self._final_object_bounds()
-        if np.any(np.asarray(lo_final) > np.asarray(hi_final)) or np.any(np.abs(lo_final) > 3.0):
-            raise ValueError(f"scenario {sc.name}: the [task] asks for a final object position outside +-3 m")
-        qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
-        qo_lo[:self.support] = qo_hi[:self.support] = self.q_obj_start  # nodes k+1..k+S: on its support
-        q_obj = prog.new_variables("q_obj", (nm, 12), qo_lo, qo_hi)
+        # the torque, duration and final object bounds and the parameters below: _pose_numbers
+        tau = prog.new_variables("tau", (N + 1, nu))
+        T = prog.new_variables("T", (2,))
+        q_obj = prog.new_variables("q_obj", (nm, 12))
         lam_lo, lam_hi = np.full((nm + 1, self.n_lam), -50.0), np.full((nm + 1, self.n_lam), 50.0)
         lam_lo[0] = lam_hi[0] = 0.0  # node k: the contacts close at zero force
         lam = prog.new_variables("lam", (nm + 1, self.n_lam), lam_lo, lam_hi)
         rho, rho_o = self._contact_point_variables(prog)
         o_obj = prog.new_variables("o_obj", (nc, 3), -1.5, 1.5) if self.rows == 4 else ca.SX(nc, 0)
         weights = prog.new_parameters("weights", (5,), [1.0, 0, 0, 0, 0])
+        self.smoothing = prog.new_parameters("smoothing", (2,), [0.0, 0.0])
+        numbers = self._numbers()
+        self.numbers = prog.new_parameters("scenario numbers", (sum(v.size for v in numbers.values()),))
+        self.number_slots, at = {}, 0
+        for name, value in numbers.items():
+            self.number_slots[name] = slice(at, at + value.size)
+            at += value.size
+        par = {name: self.numbers[slot] for name, slot in self.number_slots.items()}
+        mass, mu, gamma = par["object mass"], par["friction"], par["torsional friction"]
         self.vars = {"theta": theta, "tau": tau, "T": T, "q_obj": q_obj, "lam": lam, "rho": rho, "rho_obj": rho_o}
         if self.rows == 4:
             self.vars["o_obj"] = o_obj
@@ -808,9 +812,9 @@ class GraspProblem:
         # reversed in one step, and the object turned by the step bound in its first step.)
         S = self.support
         for n in range(k + S, N):
-            prog.add_constraint(F["obj_del"](qo(n - 1), qo(n), qo(n + 1), dtm, qs[n], lm(n), rho, rho_o, o_obj),
+            prog.add_constraint(F["obj_del"](qo(n - 1), qo(n), qo(n + 1), dtm, qs[n], lm(n), rho, rho_o, o_obj, mass),
                                 group="DEL object", label=f"node {n}")
-        prog.add_constraint(F["obj_final"](qo(N - 1), qo(N), dtm, qs[N], lm(N), rho, rho_o, o_obj),
+        prog.add_constraint(F["obj_final"](qo(N - 1), qo(N), dtm, qs[N], lm(N), rho, rho_o, o_obj, mass),
                             group="final momentum object", label=f"node {N}")
         for n in range(k + S + 1, N + 1):
             prog.add_constraint(internal_constraints(qo(n)), group="object internal", label=f"node {n}")
@@ -822,20 +826,21 @@ class GraspProblem:
         # needs 4 W / S^2).
         # Without it the digits took half the weight in the step of lift-off, and the forearm's
         # torque stepped with it (oscillation 0.34-0.41 of its range, tip pinch J2).
-        weight_vec = -self.obj.mass * np.asarray(model.gravity, float)
-        reaction = ([ca.DM(weight_vec)] + [-(sum(lm(n)[self.rows * c:self.rows * c + 3] for c in range(nc)))
-                                           + weight_vec for n in range(k, k + S)] + [ca.DM.zeros(3)] * 2)
-        bound = 6.0 * np.linalg.norm(weight_vec) / S**2  # per component: linear rows, which IPOPT takes
-        for j in range(1, S + 2):  # in its stride (as one norm row per node, J0 took 360 iterations, not 81)
-            prog.add_constraint(reaction[j + 1] - 2 * reaction[j] + reaction[j - 1], -bound, bound,
-                                group="load transfer", label=f"node {k + j - 1}")
+        # Per component (the bounds: _pose_numbers): linear rows, which IPOPT takes in its stride
+        # (as one norm row per node, J0 took 360 iterations, not 81).
+        weight_vec = -mass * ca.DM(model.gravity)
+        reaction = ([weight_vec] + [-(sum(lm(n)[self.rows * c:self.rows * c + 3] for c in range(nc)))
+                                    + weight_vec for n in range(k, k + S)] + [ca.DM.zeros(3)] * 2)
+        for j in range(1, S + 2):
+            prog.add_constraint(reaction[j + 1] - 2 * reaction[j] + reaction[j - 1], group="load transfer",
+                                label=f"node {k + j - 1}")
 
         # --- contacts: closed from node k on; forces push and stay in the friction cones
         self._closure_constraints(prog, qs[k], q_ini, rho, rho_o, th(k))
         normal_forces = []
         for n in range(k + 1, N + 1):
             add_call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
-            fn, cone, tors = F["forces"](qo(n), lm(n), rho_o)
+            fn, cone, tors = F["forces"](qo(n), lm(n), rho_o, mu, gamma)
             normal_forces.append(fn)
             prog.add_constraint(fn, -np.inf, 0.0, group="normal force", label=f"node {n}")
             prog.add_constraint(cone, 0.0, np.inf, group="friction cone", label=f"node {n}")
@@ -879,7 +884,7 @@ class GraspProblem:
             for pip, dip, ratio in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - ratio * theta[n, pip], group="finger coupling",
                                     label=f"node {n}")
-        self._task_constraints(prog, qo(N))
+        self._task_constraints(prog, qo(N), par["turn"])
 
         # --- resolved motion: at most max_step_rotation per time step, for every joint and the
         # object. In the midpoint rule on directors a step that turns a body by alpha carries
@@ -937,30 +942,36 @@ class GraspProblem:
         # and the contact forces' rate relative to the object's weight (spin moments: weight x
         # torsional friction), so that the forces rise while the support holds the object
         # instead of at once. Each part is scaled by its value at the start (``solve``).
+        scale = par["torque scale"].T
         rate_tau = 0
         for n in range(N):
-            rate_tau += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / self.torque_scale.reshape(1, -1)) / dt(n)
+            rate_tau += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / scale) / dt(n)
         # the torques' second differences (their grid-scale curvature, which the audit's torque
         # oscillation measures) weigh ``curvature_weight`` times the rate, and the start torque is drawn to
         # gravity's at the start posture (the hand held still before t = 0; with damping a start
-        # torque off it sets the joints moving within I / D, faster than any step)
-        scale = self.torque_scale.reshape(1, -1)
-        for n in range(1, N):
+        # torque off it sets the joints moving within I / D, faster than any step). The second
+        # differences stay within each phase: at the closure node the contact forces start to
+        # load the digits, so the torques turn there (a kink a hand makes), and the steps change
+        # length there (T_k / N_k to T_m / N_m, where a torque of constant slope has a second
+        # difference). Across it, refinement sharpened that kink at a growing cost (f^2 weight,
+        # steps 1 / f): the lateral pinch's J3 rose by 6.9 % and 6.4 % from 30 to 60 to 120
+        # nodes; within the phases by 4.6 % and 4.1 %.
+        for n in (*range(1, k), *range(k + 1, N)):
             rate_tau += sc.curvature_weight * 0.5 * ca.sumsqr((tau[n + 1, :] - 2 * tau[n, :] + tau[n - 1, :]) / scale) / dt(n)
         g_start = pin.computeGeneralizedGravity(model.pin_model, model.pin_model.createData(), self.theta_start)
         rate_tau += sc.start_weight * 0.5 * ca.sumsqr((tau[0, :] - g_start.reshape(1, -1)) / scale) / dt(0)
-        weight = self.obj.mass * float(np.linalg.norm(model.gravity))
-        lam_scale = np.tile([weight] * 3 + [weight * sc.torsional_friction] * (self.rows - 3), nc)
+        weight = mass * float(np.linalg.norm(model.gravity))
+        lam_scale = ca.repmat(ca.horzcat(*([weight] * 3 + [weight * gamma] * (self.rows - 3))), 1, nc)
         rate_lam = 0
         for j in range(nm):
-            rate_lam += 0.5 * ca.sumsqr((lam[j + 1, :] - lam[j, :]) / lam_scale.reshape(1, -1)) / dtm
-        self.smoothing = prog.new_parameters("smoothing", (2,), [0.0, 0.0])
+            rate_lam += 0.5 * ca.sumsqr((lam[j + 1, :] - lam[j, :]) / lam_scale) / dtm
         prog.add_cost(self.smoothing[0] * rate_tau + self.smoothing[1] * rate_lam, "smoothing")
         for i, (name, expr) in enumerate((("J1", j1), ("J2", j2), ("J3", j3), ("J4", j4))):
             prog.add_cost(weights[i + 1] * expr, name)
-        x_all = prog._syms(prog._vars)
-        self.objective_function = ca.Function("objectives", [x_all], [ca.vertcat(j1, j2, j3, j4)])
-        self.smoothing_function = ca.Function("smoothing", [x_all], [ca.vertcat(rate_tau, rate_lam)])
+        x_all, p_all = prog.decision_symbols(), prog.parameter_symbols()
+        self.objective_function = ca.Function("objectives", [x_all, p_all], [ca.vertcat(j1, j2, j3, j4)])
+        self.smoothing_function = ca.Function("smoothing", [x_all, p_all], [ca.vertcat(rate_tau, rate_lam)])
+        self._pose_numbers()
 
     def _event_ramps(self, prog, theta, qo) -> None:
         """The hand at rest at its events, with a continuous acceleration: over the
@@ -1017,20 +1028,77 @@ class GraspProblem:
             lo, hi = list(target - tol), list(target + tol)
         return lo, hi
 
-    def _task_constraints(self, prog, qo_final) -> None:
-        """Object manipulation constraints (eq. 4.42/4.45): a final turn of the object."""
-        task = self.scenario.task
-        if "turn" in task:
-            axis = np.asarray(task["turn_axis"], float)
-            axis /= np.linalg.norm(axis)
-            angle = np.radians(task["turn"])
-            from hand_models.rotations import rotation_about
-
-            target = rotation_about(axis, angle) @ self.obj_rotation
-            k = int(task.get("turn_director", 1)) - 1
-            d_final = qo_final[3 + 3 * k:6 + 3 * k]
-            prog.add_constraint(ca.dot(d_final, ca.DM(target[:, k])) - np.cos(np.radians(task.get("turn_tolerance", 5))),
+    def _task_constraints(self, prog, qo_final, turn) -> None:
+        """Object manipulation constraints (eq. 4.42/4.45): a final turn of the object, its
+        director within the tolerance of the turned one (``turn``: that director and the
+        cosine of the tolerance, parameters: ``_turn_target``)."""
+        if "turn" in self.scenario.task:
+            k = int(self.scenario.task.get("turn_director", 1)) - 1
+            prog.add_constraint(ca.dot(qo_final[3 + 3 * k:6 + 3 * k], turn[0:3]) - turn[3],
                                 0.0, np.inf, group="object manipulation", label="final turn")
+
+    def _turn_target(self) -> np.ndarray:
+        """The task's turned director (``turn_director`` of the object's start orientation
+        turned by ``turn`` about ``turn_axis``) and the cosine of ``turn_tolerance``; zeros
+        without a turn."""
+        task = self.scenario.task
+        if "turn" not in task:
+            return np.zeros(4)
+        from hand_models.rotations import rotation_about
+
+        axis = np.asarray(task["turn_axis"], float)
+        target = rotation_about(axis / np.linalg.norm(axis), np.radians(task["turn"])) @ self.obj_rotation
+        k = int(task.get("turn_director", 1)) - 1
+        return np.append(target[:, k], np.cos(np.radians(task.get("turn_tolerance", 5))))
+
+    # ------------------------------------------------------------------ the numbers a study varies
+    def _numbers(self) -> dict[str, np.ndarray]:
+        """The scenario's numbers that enter the program's expressions, by name: parameters
+        of the program (``numbers``), so that one built problem, and one set of compiled
+        kernels, serves every value of them (``update``; the kernels' digests do not change).
+        The object's mass scales its unit-mass mechanics and the load transfer; the torque
+        scale (``_torque_scale``) follows the torque bounds and the task."""
+        sc = self.scenario
+        return {"friction": np.array([sc.friction]), "torsional friction": np.array([sc.torsional_friction]),
+                "object mass": np.array([self.obj.mass]), "torque scale": np.asarray(self.torque_scale, float),
+                "turn": self._turn_target()}
+
+    def _pose_numbers(self) -> None:
+        """Set the parameters ``numbers`` and the bounds that follow the scenario's numbers:
+        torques (``torque_bounds``), phase durations (``duration_bounds``, the guess
+        ``duration_initial``), the final object position (``[task]``: lift, move), the object
+        on its support (nodes k+1..k+S) and the load transfer (the object's weight)."""
+        prog, sc, N, nm = self.program, self.scenario, self.N, self.nm
+        prog.set_parameter(self.numbers, np.concatenate(list(self._numbers().values())))
+        tmax = np.tile(self.torque_bounds, (N + 1, 1))
+        prog.set_bounds(self.vars["tau"], -tmax, tmax)
+        prog.set_bounds(self.vars["T"], sc.duration_bounds[0], sc.duration_bounds[1])
+        prog.set_initial_guess(self.vars["T"], sc.duration_initial)
+        qo_lo, qo_hi = np.full((nm, 12), -3.0), np.full((nm, 12), 3.0)
+        lo_final, hi_final = self._final_object_bounds()
+        if np.any(np.asarray(lo_final) > np.asarray(hi_final)) or np.any(np.abs(lo_final) > 3.0):
+            raise ValueError(f"scenario {sc.name}: the [task] asks for a final object position outside +-3 m")
+        qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
+        qo_lo[:self.support] = qo_hi[:self.support] = self.q_obj_start  # nodes k+1..k+S: on its support
+        prog.set_bounds(self.vars["q_obj"], qo_lo, qo_hi)
+        bound = 6.0 * self.obj.mass * np.linalg.norm(self.model.gravity) / self.support**2  # 6 W / S^2
+        prog.set_constraint_bounds("load transfer", -bound, bound)
+
+    def update(self, scenario: Scenario) -> None:
+        """Pose this built problem for ``scenario``, which differs from the built one in
+        the numbers a study varies only (``Scenario.structure``: friction, torsional friction,
+        object mass, torque bounds, duration bounds, lift, move and turn targets): the same
+        problem as ``GraspProblem(scenario)`` without building or compiling it again."""
+        if scenario.structure != self.scenario.structure:
+            differ = sorted(set(scenario.structure_items()) ^ set(self.scenario.structure_items()))
+            raise ValueError(f"update: scenario {scenario.source or scenario.name} differs from the built "
+                             f"{self.scenario.source or self.scenario.name} in more than its numbers: "
+                             f"{sorted({key for key, _ in differ})}")
+        self.scenario = scenario
+        self.obj = object_from_spec(scenario.object)
+        self.torque_bounds = joint_torque_bounds(scenario, self.description, self.joint_names)
+        self.torque_scale = self._torque_scale()
+        self._pose_numbers()
 
     # ------------------------------------------------------------------ initial guess
     def default_initial_guess(self) -> dict[str, np.ndarray]:
@@ -1181,7 +1249,8 @@ class GraspProblem:
             for i, name in enumerate(OBJECTIVES[1:], start=1):
                 if w[i] != 0:
                     w[i] /= max(at_guess[name], 1e-12)
-            smoothing = SMOOTHING / np.maximum(np.ravel(np.asarray(self.smoothing_function(x0), float)), 1e-12)
+            smoothing = SMOOTHING / np.maximum(np.ravel(np.asarray(self.smoothing_function(x0, self.program.parameter_values()),
+                                                                   float)), 1e-12)
         self.program.set_parameter(self.weights, w)
         self.program.set_parameter(self.smoothing, smoothing)
         user = dict(options or {})
@@ -1253,7 +1322,7 @@ class GraspProblem:
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
         """J1..J4 (unweighted) at a flat variable vector."""
-        vals = np.asarray(self.objective_function(x)).ravel()
+        vals = np.asarray(self.objective_function(x, self.program.parameter_values())).ravel()
         return {"J0": 1.0, **{f"J{i + 1}": float(v) for i, v in enumerate(vals)}}
 
     def quality_at_closure(self, solution) -> dict[str, float]:

@@ -291,6 +291,17 @@ class MathematicalProgram:
         if ub is not None:
             b.ub = _broadcast(ub, b.sym.shape, b.size)
 
+    def set_constraint_bounds(self, group: str, lb=0.0, ub=0.0) -> None:
+        """New bounds for every constraint of ``group`` (bounds are inputs of a solve: the
+        built solver stays)."""
+        rows = [i for i, c in enumerate(self._constraints) if c.group == group]
+        if not rows:
+            raise KeyError(f"no constraint group {group!r}; groups: {sorted(self.group_sizes())}")
+        for i in rows:
+            size = self._constraints[i].size
+            self._lbg[i] = np.broadcast_to(np.asarray(lb, float), (size,)).astype(float)
+            self._ubg[i] = np.broadcast_to(np.asarray(ub, float), (size,)).astype(float)
+
     def set_parameter(self, par, value) -> None:
         b = self._block(par, self._params)
         b.x0 = _broadcast(value, b.sym.shape, b.size)

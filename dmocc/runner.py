@@ -47,6 +47,7 @@ import platform
 import shutil
 import signal
 import time
+from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -175,6 +176,30 @@ def _done(task_dir: Path, retry_failed: bool) -> dict | None:
     return record
 
 
+# Built grasp problems by scenario structure, kept in each worker process from case to case: a
+# case that differs from a built one in the numbers a study varies only (dmocc.scenario's
+# STUDY_NUMBERS) is posed on it (GraspProblem.update), without building or compiling again.
+# One per bundled scenario of a study (the cases run interleaved by scenario).
+_BUILT: OrderedDict = OrderedDict()
+KEEP_BUILT = 4
+
+
+def built_problem(scenario) -> tuple[object, float]:
+    """The grasp problem of ``scenario``, built or (same structure) updated; and the seconds
+    its building took here (0 for an update)."""
+    problem = _BUILT.pop(scenario.structure, None)
+    if problem is None:
+        problem = scenario.problem()
+        seconds = problem.build_time
+    else:
+        problem.update(scenario)
+        seconds = 0.0
+    _BUILT[scenario.structure] = problem
+    while len(_BUILT) > KEEP_BUILT:
+        _BUILT.popitem(last=False)
+    return problem, seconds
+
+
 def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_failed: bool) -> list[dict]:
     from dmocc.scenario import load, with_values
     from dmocc.solution import GraspSolution
@@ -186,8 +211,9 @@ def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_faile
         record = _done(task_dir, retry_failed)
         if record is None:
             with _running(out, task_id):
+                build = 0.0
                 if problem is None:
-                    problem = scenario.problem()
+                    problem, build = built_problem(scenario)
                 t0 = time.perf_counter()
                 guess = j0 if (objective != "J0" and j0 is not None and j0.success) else None
                 sol = problem.solve(objective, initial_guess=guess, options=solver or None)
@@ -196,6 +222,7 @@ def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_faile
             record = {"task": task_id, "kind": "grasp", "case": case.index, "base": case.base, "params": case.params,
                       "objective": objective, "success": bool(sol.success), "status": sol.status,
                       "iterations": sol.iterations, "solve_time": sol.solve_time, "wall_time": elapsed,
+                      "build_time": build,
                       "warm_start": guess is not None, "max_violation": sol.max_violation,
                       **{f"J{i}": sol.objectives[f"J{i}"] for i in range(1, 5)},
                       "T_k": sol.durations[0], "T_m": sol.durations[1],

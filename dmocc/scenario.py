@@ -93,6 +93,13 @@ THESIS_GRID_STEPS = {"max_step_rotation": 9.0, "max_step_acceleration": 3.0, "ma
 EDGE_MARGIN = 0.002
 
 
+# the keys (dotted, as in a study's [grid] and [random] tables) whose values a built problem
+# takes as parameters or bounds: changing them poses the same program (GraspProblem.update)
+STUDY_NUMBERS = ("description", "friction", "torsional_friction", "object.mass", "torque_bounds.",
+                 "duration_bounds", "duration_initial", "task.lift", "task.move", "task.move_tolerance",
+                 "task.turn", "task.turn_axis", "task.turn_tolerance")
+
+
 @dataclass(frozen=True)
 class ContactSpec:
     """A contact: hand body, the allowed area on the digit (director coefficients,
@@ -146,6 +153,22 @@ class Scenario:
     def digest(self) -> str:
         """A short hash of the scenario's content (recorded with every result)."""
         return hashlib.sha256(repr(sorted(_flatten(self.raw))).encode()).hexdigest()[:12]
+
+    def structure_items(self) -> list[tuple[str, str]]:
+        """The scenario's flattened keys and values, with the numbers a built problem takes
+        as parameters or bounds (``STUDY_NUMBERS``) left out by value (their presence stays):
+        scenarios with the same items are posed by one built problem
+        (``GraspProblem.update``)."""
+        def number(key: str) -> bool:
+            return key in STUDY_NUMBERS or any(key.startswith(p) for p in STUDY_NUMBERS if p.endswith("."))
+
+        return sorted((key, "<number>" if number(key) else value) for key, value in _flatten(self.raw))
+
+    @property
+    def structure(self) -> str:
+        """A short hash of ``structure_items``: equal for the cases of a study that vary
+        only friction, masses, torque and duration bounds and task targets."""
+        return hashlib.sha256(repr(self.structure_items()).encode()).hexdigest()[:12]
 
     def problem(self, **kwargs):
         """The grasping optimal control problem of this scenario."""

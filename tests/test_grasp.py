@@ -174,16 +174,18 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     # (within 1e-5 relative; another local optimum differs by percents)
     assert again.success and again.iterations <= 10 and "(from its multipliers)" in again.status
     weights = sol0.multipliers["smoothing"]  # the two smoothing terms' weights (torques, contact forces)
-    rate = [float(weights @ np.ravel(problem.smoothing_function(problem.program.pack(s.variables))))
+    rate = [float(weights @ np.ravel(problem.smoothing_function(problem.program.pack(s.variables),
+                                                               problem.program.parameter_values())))
             for s in (sol0, again)]
     assert rate[1] == pytest.approx(rate[0], rel=1e-5)
-    # measured (damped, 30 + 30 nodes): the object within 2.1e-6 m, the torques within 1.1e-5 N m
-    # (the forearm's, of 1 N m), the contact multipliers within 5.7e-5 N (of a 0.1 N weight: the
-    # smoothed cost is nearly flat along the internal forces); the joint angles within 1.8e-4 rad: the
-    # light distal phalanges' angles barely change the smoothed cost (with the smoothing at 1e-2,
-    # a step of 2e-3 rad at node 1 moved their torques by 7e-6 N m), so IPOPT's one step slides
-    # along them
-    tolerance = {"theta": 1e-3, "tau": 3e-5, "lam": 1e-4}
+    # measured (damped, 30 + 30 nodes): the object within 2.6e-5 m, the torques within 7.3e-5 N m
+    # (the forearm's pronation in the manipulation, of a 20 N m bound), the contact multipliers
+    # within 4.3e-5 N (of a 0.1 N weight: the smoothed cost is nearly flat along the internal
+    # forces), the joint angles within 4.9e-5 rad (while the torques' curvature was smoothed
+    # across the closure node too: 2.1e-6 m, 1.1e-5 N m, 5.7e-5 N and 1.8e-4 rad): the light
+    # distal phalanges' angles barely change the smoothed cost (with the smoothing at 1e-2, a step
+    # of 2e-3 rad at node 1 moved their torques by 7e-6 N m), so IPOPT's one step slides along them
+    tolerance = {"theta": 1e-3, "tau": 1.5e-4, "q_obj": 5e-5, "lam": 1e-4}
     for name, value in sol0.variables.items():
         np.testing.assert_allclose(again.variables[name], value, rtol=0, atol=tolerance.get(name, 1e-5))
     capped = problem.solve("J0", initial_guess=back, options={"max_iter": 3})  # a user cap: the restart only

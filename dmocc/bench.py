@@ -314,6 +314,57 @@ def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
     return report
 
 
+def study(scenario: str = "tip_pinch_hard", draws: int = 8, objectives: tuple[str, ...] = ("J0",), workers: int = 1,
+          seed: int = 28, out_dir: str | Path | None = None) -> dict:
+    """A seeded study as ``dmocc run-study`` runs it: ``draws`` random draws of the friction
+    (0.5-0.9), object mass (x0.5-2 of the scenario's) and lift (1-3 cm) of one scenario, on
+    ``workers`` local processes. Per task its solve time, and what a case costs beyond its
+    solves (building, solver construction, saving: wall time minus solve time); the problems
+    built; with ``dmocc --compile`` the kernels compiled (new libraries in the cache)."""
+    import tempfile
+
+    from dmocc.compiled import cache_dir, compiler
+    from dmocc.runner import run_study
+    from dmocc.scenario import load
+
+    mass = float(load(scenario).object["mass"])
+    text = (f'name = "bench_study"\nkind = "grasp"\nseed = {seed}\nscenarios = ["{scenario}"]\n'
+            f"objectives = {list(objectives)!r}\n[random]\nn = {draws}\nfriction = [0.5, 0.9]\n"
+            f'"object.mass" = [{0.5 * mass!r}, {2.0 * mass!r}]\n"task.lift" = [0.01, 0.03]\n').replace("'", '"')
+    libraries = set(cache_dir().glob("*.so")) if compiler() else set()
+    print(f"  {scenario}: {draws} draws x {', '.join(objectives)}, {workers} worker(s), kernels "
+          f"{'compiled with ' + compiler() if compiler() else 'on the CasADi virtual machine'}", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        study_file = Path(tmp) / "bench_study.toml"
+        study_file.write_text(text)
+        t0 = time.perf_counter()
+        rows = run_study(study_file, Path(tmp) / "out", workers=workers, echo=lambda line: None)
+        wall = time.perf_counter() - t0
+    compiled = len(set(cache_dir().glob("*.so")) - libraries) if compiler() else 0
+    by_case: dict = {}
+    for r in rows:
+        by_case.setdefault(r["case"], []).append(r)
+    cases = []
+    for index, tasks in sorted(by_case.items()):
+        solve = sum(t["solve_time"] for t in tasks)
+        beyond = sum(t["wall_time"] + t.get("build_time", 0.0) for t in tasks) - solve
+        cases.append({"case": index, "solve_s": solve, "beyond_solves_s": beyond,
+                      "built": any(t.get("build_time", 0.0) > 0 for t in tasks),
+                      "iterations": [t["iterations"] for t in tasks], "success": [t["success"] for t in tasks]})
+        print(f"  case {index}: solves {solve:6.1f} s ({'+'.join(str(i) for i in cases[-1]['iterations'])} it), "
+              f"beyond them {beyond:6.2f} s{' (built here)' if cases[-1]['built'] else ''}"
+              f"{'' if all(cases[-1]['success']) else ', a solve FAILED'}", flush=True)
+    reused = [c["beyond_solves_s"] for c in cases if not c["built"]]
+    report = {"scenario": scenario, "draws": draws, "objectives": list(objectives), "workers": workers,
+              "wall_s": wall, "kernels_compiled": compiled, "problems_built": sum(c["built"] for c in cases),
+              "cases": cases, "median_beyond_solves_reused_s": float(np.median(reused)) if reused else None}
+    print(f"  {wall:.0f} s in all; {report['problems_built']} problem(s) built, {compiled} kernel(s) compiled; "
+          f"beyond the solves a case on a built problem takes "
+          f"{'%.2f s (median)' % report['median_beyond_solves_reused_s'] if reused else 'n/a'}", flush=True)
+    _write_report(out_dir, "study", report)
+    return report
+
+
 def synergies(out_dir: str | Path | None = None, nodes: int = 10) -> dict:
     """One sweep (15 solves, n_z = 15 ... 1, J1 + J2) per grasp, timed, including building
     the closure program once per grasp."""

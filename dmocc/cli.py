@@ -415,6 +415,9 @@ def _bench(args: argparse.Namespace) -> int:
         bench.synergies(out_dir=args.out)
     elif args.which == "derivatives":
         bench.derivatives(out_dir=args.out)
+    elif args.which == "study":
+        bench.study((args.scenario or ["tip_pinch_hard"])[0], draws=args.draws, objectives=tuple(args.objective or ["J0"]),
+                    workers=args.workers, out_dir=args.out)
     else:
         bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
@@ -641,13 +644,21 @@ def build_parser() -> argparse.ArgumentParser:
                                    "on a 10-task study, and the per-task overhead of the Dask path; synergies: one "
                                    "sweep (n_z = 15 ... 1, J1 + J2) per grasp, time printed; derivatives: the tip pinch's "
                                    "solver with its node functions inlined, kept as calls, and compiled: build seconds, "
-                                   "Hessian and Jacobian milliseconds, J0.")
-    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner", "synergies", "derivatives"], help="which benchmark")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="thumb: processes")
+                                   "Hessian and Jacobian milliseconds, J0; study: a seeded study of random draws of "
+                                   "friction, mass and lift of one scenario, run as run-study runs it: each case's solve "
+                                   "time and what it costs beyond its solves, the problems built and (with --compile) "
+                                   "the kernels compiled.")
+    p.add_argument("which", choices=["integrator", "grasp", "thumb", "runner", "synergies", "derivatives", "study"],
+                   help="which benchmark")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="thumb, study: processes")
     p.add_argument("--out", help="directory for the plot and the JSON figures")
-    p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable)")
+    p.add_argument("--scenario", action="append", help="grasp: only this scenario (repeatable); study: the scenario "
+                                                        "(default tip_pinch_hard)")
     p.add_argument("--repeats", type=int, default=1, help="grasp: solves per objective for the median")
     p.add_argument("--no-sqp", action="store_true", help="grasp: skip the SQP (ProxQP) comparison")
+    p.add_argument("--draws", type=int, default=8, help="study: random draws (cases)")
+    p.add_argument("--objective", action="append", choices=["J0", "J1", "J2", "J3", "J4"],
+                   help="study: objectives per case (repeatable; default J0)")
     p.set_defaults(func=_bench)
     return parser
 

@@ -123,7 +123,7 @@ def structured_derivatives(name: str, x: ca.SX, p: ca.SX, f: ca.SX, g_blocks: li
     f_val, grad_f = fg(X, P)
     jac_fg = ca.Function(f"{name}_jac_fg", [X, P], [f_val, grad_f, G, J], ["x", "p"],
                          ["f", "grad_f_x", "g", "jac_g_x"])
-    return {"g": g_fast, "ipopt": {"hess_lag": hess_lag, "jac_g": jac_g},
+    return {"g": g_fast, "kernels": compiled, "ipopt": {"hess_lag": hess_lag, "jac_g": jac_g},
             "sqpmethod": {"hess_lag": hess_full, "jac_fg": jac_fg}}
 
 

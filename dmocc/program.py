@@ -368,6 +368,12 @@ class MathematicalProgram:
         return {"x": X, "p": P, "f": f_fn(X, P), "g": g_fn(X, P)}
 
     def _solver(self, solver: str, options: dict, verbose: bool):
+        kernels = self._solvers.get("derivatives", {}).get("kernels")
+        if kernels is not None and kernels.ready():
+            # better libraries compiled in the background since the solvers were built (on the
+            # virtual machine or the quick libraries): the derivatives and solvers again, on them
+            for name in [k for k in self._solvers if k != "functions"]:
+                del self._solvers[name]
         key = (solver, repr(sorted(options.items())), verbose)
         if key not in self._solvers:
             _one_blas_thread()

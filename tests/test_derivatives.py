@@ -3,6 +3,7 @@ constraint Jacobian against CasADi's own on the inlined graph and against finite
 differences on the tip pinch; compiled kernels against the virtual machine."""
 
 import shutil
+import time
 
 import casadi as ca
 import numpy as np
@@ -144,6 +145,7 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     prog_vm = _pendulum(True)
     vm = prog_vm._derivative_options()
     monkeypatch.setenv("DMOCC_COMPILE", "1")
+    monkeypatch.setenv("DMOCC_COMPILE_WAIT", "1")  # compiled before solving (the background: below)
     monkeypatch.setenv("DMOCC_CACHE", str(tmp_path))
     vm_g = prog_vm._solvers["derivatives"]["g"]
     prog = _pendulum(True)
@@ -165,6 +167,44 @@ def test_compiled_kernels_equal_the_virtual_machine_and_are_cached(tmp_path, mon
     _pendulum(True)._derivative_options()  # another compiler builds its own libraries
     assert "compiling 6 kernels" in capsys.readouterr().err
     assert len(list((tmp_path / "kernels").glob("*.so"))) == 12
+
+
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
+def test_kernels_compile_in_the_background_while_the_program_solves_on_the_virtual_machine(tmp_path, monkeypatch):
+    """dmocc.compiled: the first solve does not wait for the compiler; the quick (-O0)
+    libraries, then the optimised ones (built by processes detached from this one) replace
+    the virtual machine's functions at the next solves, with the same solution."""
+    import threading
+
+    import dmocc.compiled as compiled
+
+    monkeypatch.setenv("DMOCC_COMPILE", "1")
+    monkeypatch.delenv("DMOCC_COMPILE_WAIT", raising=False)
+    monkeypatch.setenv("DMOCC_CACHE", str(tmp_path))
+    release, real = threading.Event(), compiled._compile
+
+    def held_compile(*args):  # the quick builds held back until the first solve is done
+        release.wait(60)
+        real(*args)
+
+    monkeypatch.setattr(compiled, "_compile", held_compile)
+    prog = _pendulum(True)
+    solutions = [prog.solve()]
+    kernels = prog._solvers["derivatives"]["kernels"]
+    assert kernels.pending and not kernels.ready() and not list((tmp_path / "kernels").glob("*.so"))
+    release.set()
+    for stage in ("quick", "optimised"):
+        deadline = time.time() + 180
+        while not kernels.ready() and time.time() < deadline:
+            time.sleep(0.2)
+        assert kernels.ready(), stage
+        solutions.append(prog.solve())
+        kernels = prog._solvers["derivatives"]["kernels"]  # built again, on the new libraries
+    assert not kernels.pending and len(list((tmp_path / "kernels").glob("*.so"))) == 12
+    assert not list((tmp_path / "kernels").glob(".build-*"))  # the detached builds cleaned up
+    for sol in solutions[1:]:
+        assert sol.success and sol.iterations == solutions[0].iterations
+        np.testing.assert_allclose(sol.x, solutions[0].x, rtol=0, atol=1e-12)
 
 
 def test_a_compiler_without_march_native_builds_without_it(tmp_path):

@@ -69,6 +69,7 @@ def test_a_study_builds_and_compiles_its_problem_once(tmp_path, monkeypatch):
         path.write_text(f.serialize())
 
     monkeypatch.setenv("DMOCC_COMPILE", "1")
+    monkeypatch.setenv("DMOCC_COMPILE_WAIT", "1")  # compiled before solving: counted at each case's end
     monkeypatch.setenv("DMOCC_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr("dmocc.compiled.compiler", lambda: "stand-in")
     monkeypatch.setattr("dmocc.compiled._compiler_identity", lambda cc: "stand-in 1.0")

@@ -181,6 +181,16 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
     return report
 
 
+def _time_split(sol) -> dict:
+    """Per IPOPT iteration (ms): the function evaluations (CasADi's ``t_wall_nlp_*``) and the
+    rest of the solve time (the KKT factorisations and solves, IPOPT's own work, the polish)."""
+    t = sol.info.get("timings", {})
+    evaluations = sum(v for k, v in t.items() if k.startswith("nlp_"))
+    its = max(sol.iterations, 1)
+    return {"evaluations_ms_per_it": 1e3 * evaluations / its,
+            "rest_ms_per_it": 1e3 * max(sol.solve_time - evaluations, 0.0) / its}
+
+
 def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Path | None = None) -> dict:
     """Solve time per scenario and objective (IPOPT; J1-J4 warm-started from J0), median over
     ``repeats``, and the IPOPT/SQP ratio of the time per iteration on each scenario's J0 problem. With
@@ -208,11 +218,13 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
                 times.append(sol.solve_time)
             if objective == "J0":
                 base = sol
+            split = _time_split(sol)
             entry["ipopt"][objective] = {"median_s": float(np.median(times)), "iterations": sol.iterations,
-                                         "success": sol.success}
+                                         "success": sol.success, **split}
             per_it = 1e3 * np.median(times) / max(sol.iterations, 1)
             print(f"  {name:16s} {objective} ipopt {np.median(times):7.2f} s  {sol.iterations:5d} it  "
-                  f"{per_it:5.1f} ms/it  {'ok' if sol.success else 'FAILED'}", flush=True)
+                  f"{per_it:5.1f} ms/it (evaluations {split['evaluations_ms_per_it']:5.1f}, linear algebra and "
+                  f"IPOPT {split['rest_ms_per_it']:5.1f})  {'ok' if sol.success else 'FAILED'}", flush=True)
         entry["solver_build_s"] = sum(problem.solver_build_time.values())
         print(f"  {name:16s} problem built in {build:.1f} s, solver (derivatives) in {entry['solver_build_s']:.1f} s",
               flush=True)

@@ -1264,7 +1264,7 @@ class GraspProblem:
                 attempts.insert(0, (restart, duals[:2]))
             if "max_iter" in user:  # a cap the user asked for is a cap: one attempt
                 attempts = attempts[:1]
-        iterations, seconds, statuses = 0, 0.0, []
+        iterations, seconds, statuses, timings = 0, 0.0, [], {}
         for a, (opts, start_duals) in enumerate(attempts):
             key = (solver, repr(sorted(opts.items())), verbose, start_duals is None)
             if key not in self.solver_build_time:
@@ -1273,6 +1273,8 @@ class GraspProblem:
             result = self.program.solve(solver=solver, options=opts, initial_guess=x0, verbose=verbose,
                                         initial_duals=start_duals, progress=label if progress else None)
             iterations, seconds = iterations + result.iterations, seconds + result.solve_time
+            for name, value in result.timings.items():
+                timings[name] = timings.get(name, 0.0) + value
             statuses.append(result.status if start_duals is None else f"{result.status} (from its multipliers)")
             if result.success:
                 break
@@ -1280,7 +1282,7 @@ class GraspProblem:
                 print(f"{objective}: {result.status} after {result.iterations} iterations; "
                       f"retrying from the same start with IPOPT's {_describe(attempts[a + 1][0])}",
                       file=sys.stderr if progress else sys.stdout, flush=True)
-        result.iterations, result.solve_time = iterations, seconds
+        result.iterations, result.solve_time, result.timings = iterations, seconds, timings
         result.status = "; retried: ".join(statuses)
         return GraspSolution.from_result(self, objective, result, multipliers={
             "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w,

@@ -172,6 +172,7 @@ class MathematicalProgramResult:
     cost_terms: dict[str, float]
     group_violations: list[Violation] = field(default_factory=list)
     lam_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    timings: dict[str, float] = field(default_factory=dict)  # s: the solver's wall times (``t_wall_*``)
 
     def value(self, var) -> np.ndarray:
         """The solution of a variable (by its SX object or its name), in its shape."""
@@ -483,6 +484,8 @@ class MathematicalProgram:
                                iterations=int(stats.get("iter_count", -1)), solve_time=elapsed,
                                lam_g=np.asarray(out["lam_g"]).ravel())
         result.lam_x = np.asarray(out["lam_x"]).ravel()
+        # where the time went: the solver's own split (function evaluations ``nlp_*``, total)
+        result.timings = {k[len("t_wall_"):]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}
         return result
 
     def _jac_g(self) -> ca.Function:

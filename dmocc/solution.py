@@ -77,6 +77,7 @@ class GraspSolution:
         if multipliers and np.asarray(multipliers["lam_x"]).size:
             sol.multipliers = {k: np.asarray(v, float) for k, v in multipliers.items()}
         sol.info = {"hand": problem.scenario.hand, "hand_source": problem.hand_source,
+                    "timings": dict(getattr(result, "timings", {})),
                     "torque_bounds": problem.torque_bounds, "joint_damping": problem.damping,
                     "torques": problem.torques,
                     "support_steps": problem.support,

@@ -470,14 +470,16 @@ def view(motion, duration: float = 6.0, block: bool = True, echo=print):
     proc, zmq_url, web_url = start()
     vis = meshcat.Visualizer(zmq_url=zmq_url)
     counts = build_scene(vis, motion, duration=duration)
-    echo(f"{motion.title}: {counts['frames']} frames; open {web_url} (Ctrl-C to stop)")
     if not block:
+        echo(f"{motion.title}: {counts['frames']} frames; open {web_url}")
         return proc, web_url
     # SIGTERM (a closed terminal, `kill`, a CI timeout) stops the server as Ctrl-C does: the
-    # server runs in its own session, so it would outlive us otherwise
+    # server runs in its own session, so it would outlive us otherwise. The handler is in
+    # place before the URL is printed (a SIGTERM right after it killed us before, server left)
     on_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _interrupt) if on_main else None
     try:
+        echo(f"{motion.title}: {counts['frames']} frames; open {web_url} (Ctrl-C to stop)")
         while proc.poll() is None:
             time.sleep(0.5)
     except KeyboardInterrupt:

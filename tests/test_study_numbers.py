@@ -64,7 +64,7 @@ def test_a_study_builds_and_compiles_its_problem_once(tmp_path, monkeypatch):
     stand-in compiler counts the compilations (its 'library' is the serialised kernel)."""
     compiled = []
 
-    def compile_kernel(cc, f, path):
+    def compile_kernel(cc, f, path, *flags_and_source):
         compiled.append(f.name())
         path.write_text(f.serialize())
 

@@ -1264,13 +1264,16 @@ class GraspProblem:
                 attempts.insert(0, (restart, duals[:2]))
             if "max_iter" in user:  # a cap the user asked for is a cap: one attempt
                 attempts = attempts[:1]
+        attempts = [(opts, start_duals, x0) for opts, start_duals in attempts]  # each from x0
         iterations, seconds, statuses, timings = 0, 0.0, [], {}
-        for a, (opts, start_duals) in enumerate(attempts):
+        a = 0
+        while a < len(attempts):
+            opts, start_duals, x_start = attempts[a]
             key = (solver, repr(sorted(opts.items())), verbose, start_duals is None)
             if key not in self.solver_build_time:
                 self.solver_build_time[key] = self.program.prepare(solver, opts, verbose, start_duals is not None)
             label = f"{self.scenario.name} {objective}" + (f" (attempt {a + 1})" if a else "")
-            result = self.program.solve(solver=solver, options=opts, initial_guess=x0, verbose=verbose,
+            result = self.program.solve(solver=solver, options=opts, initial_guess=x_start, verbose=verbose,
                                         initial_duals=start_duals, progress=label if progress else None)
             iterations, seconds = iterations + result.iterations, seconds + result.solve_time
             for name, value in result.timings.items():
@@ -1278,10 +1281,20 @@ class GraspProblem:
             statuses.append(result.status if start_duals is None else f"{result.status} (from its multipliers)")
             if result.success:
                 break
+            if (solver == "ipopt" and result.status.startswith("Solve_Succeeded; feasibility polish")
+                    and "max_iter" not in user and x_start is x0):
+                # IPOPT converged and the Newton polish stopped just short of the tolerance
+                # (1.0e-9 against 1e-9, the palmar pinch's J1): continue from that optimum and
+                # its multipliers before a retry from the start, which (the tip pinch's J3 at
+                # 120 + 120 nodes) found another local optimum, 50 deg of joint motion away
+                restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER}
+                attempts.insert(a + 1, (restart, (result.lam_x, result.lam_g), result.x))
             if (verbose or progress) and a + 1 < len(attempts):
+                where = "its optimum" if attempts[a + 1][2] is not x0 else "the same start"
                 print(f"{objective}: {result.status} after {result.iterations} iterations; "
-                      f"retrying from the same start with IPOPT's {_describe(attempts[a + 1][0])}",
+                      f"retrying from {where} with IPOPT's {_describe(attempts[a + 1][0])}",
                       file=sys.stderr if progress else sys.stdout, flush=True)
+            a += 1
         result.iterations, result.solve_time, result.timings = iterations, seconds, timings
         result.status = "; retried: ".join(statuses)
         return GraspSolution.from_result(self, objective, result, multipliers={

@@ -353,6 +353,36 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     assert len(calls) == 1 and calls[0]["max_iter"] == 7
 
 
+def test_a_polish_that_stops_short_continues_from_the_optimum_before_the_retry(tip_pinch, monkeypatch):
+    """When IPOPT converged but the Newton polish left a violation just above the tolerance,
+    the next attempt starts from that point and its multipliers (the restart options), not
+    from the start: a retry from the start found another local optimum (the tip pinch's J3
+    at 120 + 120 nodes, 50 deg of joint motion away)."""
+    problem, sol0 = tip_pinch
+    real, calls = problem.program.solve, []
+
+    def short_polish(solver="ipopt", options=None, initial_guess=None, verbose=False, initial_duals=None,
+                     progress=None):
+        result = real(solver=solver, options={**options, "max_iter": 2}, initial_guess=initial_guess,
+                      initial_duals=initial_duals)
+        calls.append((dict(options), initial_guess, initial_duals, result))
+        if len(calls) == 1:
+            result.success, result.status = False, "Solve_Succeeded; feasibility polish left a violation of 1.0e-09"
+        else:
+            result.success = True
+        return result
+
+    monkeypatch.setattr(problem.program, "solve", short_polish)
+    sol = problem.solve("J2", initial_guess=sol0)
+    assert len(calls) == 2 and sol.success and "(from its multipliers)" in sol.status
+    options, x_start, duals, _ = calls[1]
+    first = calls[0][3]
+    assert options["mu_init"] == 1e-7 and options["mu_strategy"] == "monotone"
+    np.testing.assert_array_equal(x_start, first.x)
+    np.testing.assert_array_equal(duals[0], first.lam_x)
+    np.testing.assert_array_equal(duals[1], first.lam_g)
+
+
 def test_attempts_after_a_restart_keep_the_scaling_of_the_solution(tip_pinch, monkeypatch):
     """From a solution of the same objective every attempt (the restart from its
     multipliers, then the usual two) solves the problem with the weights the solution was

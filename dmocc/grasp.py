@@ -179,9 +179,11 @@ def _hand_source(scenario: Scenario) -> str:
 class GraspProblem:
     """The optimal control problem of a scenario, built once (see the module docstring).
 
-    ``solve(objective, initial_guess)`` returns a :class:`dmocc.solution.GraspSolution`;
-    the problem is not changed by solving. ``keep_calls=False`` inlines the node functions
-    into one SX graph (the same problem; its derivatives take longer to form).
+    ``solve(objective, initial_guess)`` returns a :class:`dmocc.solution.GraspSolution`
+    (it sets the objective's weights, parameters of the program); ``update(scenario)``
+    poses the problem for another scenario of the same structure (other friction, masses,
+    bounds or task targets) without building it again. ``keep_calls=False`` inlines the
+    node functions into one SX graph (the same problem; its derivatives take longer to form).
     """
 
     def __init__(self, scenario: Scenario, keep_calls: bool = True):

@@ -350,7 +350,8 @@ def study(scenario: str = "tip_pinch_hard", draws: int = 8, objectives: tuple[st
         study_file = Path(tmp) / "bench_study.toml"
         study_file.write_text(text)
         t0 = time.perf_counter()
-        rows = run_study(study_file, Path(tmp) / "out", workers=workers, echo=lambda line: None)
+        rows = run_study(study_file, Path(tmp) / "out", workers=workers,
+                         echo=lambda line: print("  " + line, flush=True))  # the runner's progress, ETA
         wall = time.perf_counter() - t0
     compiled = len(set(cache_dir().glob("*.so")) - libraries) if compiler() else 0
     by_case: dict = {}

@@ -751,11 +751,10 @@ class GraspProblem:
         self.smoothing = prog.new_parameters("smoothing", (2,), [0.0, 0.0])
         numbers = self._numbers()
         self.numbers = prog.new_parameters("scenario numbers", (sum(v.size for v in numbers.values()),))
-        self.number_slots, at = {}, 0
+        par, at = {}, 0  # the parameters by name, in the order of _numbers
         for name, value in numbers.items():
-            self.number_slots[name] = slice(at, at + value.size)
+            par[name] = self.numbers[at:at + value.size]
             at += value.size
-        par = {name: self.numbers[slot] for name, slot in self.number_slots.items()}
         mass, mu, gamma = par["object mass"], par["friction"], par["torsional friction"]
         self.vars = {"theta": theta, "tau": tau, "T": T, "q_obj": q_obj, "lam": lam, "rho": rho, "rho_obj": rho_o}
         if self.rows == 4:
@@ -1283,8 +1282,7 @@ class GraspProblem:
             statuses.append(result.status if start_duals is None else f"{result.status} (from its multipliers)")
             if result.success:
                 break
-            if (solver == "ipopt" and result.status.startswith("Solve_Succeeded; feasibility polish")
-                    and "max_iter" not in user and x_start is x0):
+            if result.converged and "max_iter" not in user and x_start is x0:
                 # IPOPT converged and the Newton polish stopped just short of the tolerance
                 # (1.0e-9 against 1e-9, the palmar pinch's J1): continue from that optimum and
                 # its multipliers before a retry from the start, which (the tip pinch's J3 at

@@ -173,6 +173,7 @@ class MathematicalProgramResult:
     group_violations: list[Violation] = field(default_factory=list)
     lam_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
     timings: dict[str, float] = field(default_factory=dict)  # s: the solver's wall times (``t_wall_*``)
+    converged: bool = False  # IPOPT reported convergence (``success`` also needs the polish to reach the tolerance)
 
     def value(self, var) -> np.ndarray:
         """The solution of a variable (by its SX object or its name), in its shape."""
@@ -467,7 +468,8 @@ class MathematicalProgram:
         x = np.asarray(out["x"]).ravel()
         status = str(stats.get("return_status", ""))
         success = bool(stats.get("success", False))
-        if solver == "ipopt" and status in _CONVERGED:
+        converged = solver == "ipopt" and status in _CONVERGED
+        if converged:
             opts = options
             tol = float(opts.get("constr_viol_tol", opts.get("ipopt.constr_viol_tol", CONSTR_VIOL_TOL)))
             # polished to 1e-11 where Newton steps get there (re-simulations of the optimal torques
@@ -486,6 +488,7 @@ class MathematicalProgram:
         result.lam_x = np.asarray(out["lam_x"]).ravel()
         # where the time went: the solver's own split (function evaluations ``nlp_*``, total)
         result.timings = {k[len("t_wall_"):]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}
+        result.converged = converged
         return result
 
     def _jac_g(self) -> ca.Function:

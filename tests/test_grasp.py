@@ -367,7 +367,8 @@ def test_a_polish_that_stops_short_continues_from_the_optimum_before_the_retry(t
                       initial_duals=initial_duals)
         calls.append((dict(options), initial_guess, initial_duals, result))
         if len(calls) == 1:
-            result.success, result.status = False, "Solve_Succeeded; feasibility polish left a violation of 1.0e-09"
+            result.success, result.converged = False, True  # IPOPT converged, the polish stopped short
+            result.status = "Solve_Succeeded; feasibility polish left a violation of 1.0e-09"
         else:
             result.success = True
         return result

@@ -212,9 +212,15 @@ def _launch_best(cc: str, todo: list[tuple[Path, Path]], folder: Path, say) -> N
         return
     say(f"compiling {len(scripts)} optimised kernels ({' '.join(_flags(cc))}) in the background, in "
         f"processes that outlive this one; a later solve loads them from {folder}")
-    subprocess.Popen(["xargs", "-0", "-n", "1", "-P", str(max(1, os.cpu_count() or 1)), "sh"],
-                     stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                     start_new_session=True).communicate("\0".join(scripts).encode())
+    # the list of scripts on the builder's standard input, from a file unlinked once it is open:
+    # nothing here waits for the builds (they go on after this process ends)
+    fd, jobs = tempfile.mkstemp(prefix=".build-jobs-", dir=folder)
+    with os.fdopen(fd, "wb") as f:
+        f.write("\0".join(scripts).encode())
+    with open(jobs, "rb") as f:
+        subprocess.Popen(["xargs", "-0", "-n", "1", "-P", str(max(1, os.cpu_count() or 1)), "sh"], stdin=f,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    os.unlink(jobs)
 
 
 @functools.lru_cache(maxsize=None)

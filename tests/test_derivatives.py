@@ -181,6 +181,11 @@ def test_kernels_compile_in_the_background_while_the_program_solves_on_the_virtu
     monkeypatch.setenv("DMOCC_COMPILE", "1")
     monkeypatch.delenv("DMOCC_COMPILE_WAIT", raising=False)
     monkeypatch.setenv("DMOCC_CACHE", str(tmp_path))
+    # a compiler that takes 3 s longer for the optimised libraries: this process must not wait for them
+    slow = tmp_path / "cc"
+    slow.write_text(f'#!/bin/sh\ncase " $* " in *" -O1 "*) sleep 3;; esac\nexec {shutil.which("cc") or shutil.which("gcc")} "$@"\n')
+    slow.chmod(0o755)
+    monkeypatch.setenv("CC", str(slow))
     release, real = threading.Event(), compiled._compile
 
     def held_compile(*args):  # the quick builds held back until the first solve is done
@@ -198,6 +203,11 @@ def test_kernels_compile_in_the_background_while_the_program_solves_on_the_virtu
         while not kernels.ready() and time.time() < deadline:
             time.sleep(0.2)
         assert kernels.ready(), stage
+        if stage == "quick":  # the compiling thread is done while the optimised builds go on
+            for thread in [t for t in threading.enumerate() if t.name == "dmocc-compile"]:
+                thread.join(timeout=2)
+                assert not thread.is_alive()
+            assert len(list((tmp_path / "kernels").glob("*.so"))) < 12
         solutions.append(prog.solve())
         kernels = prog._solvers["derivatives"]["kernels"]  # built again, on the new libraries
     assert not kernels.pending and len(list((tmp_path / "kernels").glob("*.so"))) == 12

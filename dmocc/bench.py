@@ -340,9 +340,9 @@ def study(scenario: str = "tip_pinch_hard", draws: int = 8, objectives: tuple[st
     from dmocc.scenario import load
 
     mass = float(load(scenario).object["mass"])
-    text = (f'name = "bench_study"\nkind = "grasp"\nseed = {seed}\nscenarios = ["{scenario}"]\n'
-            f"objectives = {list(objectives)!r}\n[random]\nn = {draws}\nfriction = [0.5, 0.9]\n"
-            f'"object.mass" = [{0.5 * mass!r}, {2.0 * mass!r}]\n"task.lift" = [0.01, 0.03]\n').replace("'", '"')
+    text = (f'name = "bench_study"\nkind = "grasp"\nseed = {seed}\nscenarios = {json.dumps([scenario])}\n'
+            f"objectives = {json.dumps(list(objectives))}\n[random]\nn = {draws}\nfriction = [0.5, 0.9]\n"
+            f'"object.mass" = [{0.5 * mass!r}, {2.0 * mass!r}]\n"task.lift" = [0.01, 0.03]\n')
     libraries = set(cache_dir().glob("*.so")) if compiler() else set()
     print(f"  {scenario}: {draws} draws x {', '.join(objectives)}, {workers} worker(s), kernels "
           f"{'compiled with ' + compiler() if compiler() else 'on the CasADi virtual machine'}", flush=True)

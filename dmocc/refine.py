@@ -18,6 +18,14 @@ J3 (eq. 4.49) is a sum over the manipulation nodes, not an integral: it grows wi
 count, so levels compare it per node (J3 / (N_m + 1)); J1 and J4 are taken at the closure node
 and J2 is an integral, so they compare as they are.
 
+A finer grid can find another local optimum than the coarser one's warm start leads to (the
+tip pinch's J3 at 120 + 120 nodes: 17 % lower, 15 deg of joint motion away). Levels on
+different branches of the objective say nothing about the discretisation, so where a finer
+level's objective is lower than its coarser one's and the two have not converged, the
+coarser level is solved again from the finer solution restricted to its grid (the same
+:func:`interpolate`), from the finest level down; the lower of the two coarse solutions is
+kept, and the report names the levels that were solved again.
+
 Between consecutive levels it reports the relative change of the objective values and of
 the phase durations, and the joint trajectories' and torques' differences at the coarse
 level's nodes (which are nodes of the finer one): RMS and largest joint-angle difference,
@@ -32,7 +40,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline
 
 from dmocc.scenario import Scenario, with_values
 
@@ -85,33 +94,51 @@ def _phase_times(nk: int, nm: int, T: np.ndarray) -> np.ndarray:
 
 
 def interpolate(solution, problem) -> dict[str, np.ndarray]:
-    """The variables of ``solution`` on the grid of ``problem`` (same phase durations):
-    joint angles, torques and contact multipliers linear in time within each phase, the
-    object's centre linear and its rotation by Slerp, the contact points unchanged."""
+    """The variables of ``solution`` on the grid of ``problem`` (same phase durations), onto
+    a finer grid or a coarser one: joint angles, torques and contact multipliers by cubic
+    splines within each phase, the object's centre by a cubic spline and its rotation by a
+    rotation spline (scipy's ``RotationSpline``), the contact points unchanged.
+
+    Cubic, not linear: on twice the nodes a linear interpolant puts all of a coarse step's
+    change of velocity at the coarse node, twice what the finer grid's acceleration bound
+    (a quarter of the coarse one per step) allows, and leaves the DEL residual of the
+    inertial terms at the coarse nodes; the lateral pinch's J2 then wandered from the
+    interpolated start at 120 + 120 nodes for over 45 minutes."""
     v = solution.variables
     T = np.asarray(v["T"], float)
     nk_c, nm_c = int(solution.info["N_k"]), int(solution.info["N_m"])
     t_c = _phase_times(nk_c, nm_c, T)
     t_f = _phase_times(problem.nk, problem.nm, T)
+    reach_c, reach_f = slice(0, nk_c + 1), slice(0, problem.nk + 1)
+    manip_c, manip_f = slice(nk_c, None), slice(problem.nk, None)
 
-    def per_phase(values: np.ndarray, coarse: np.ndarray, fine: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(fine, coarse, values[:, j]) for j in range(values.shape[1])], axis=1)
+    def spline(values: np.ndarray, coarse: np.ndarray, fine: np.ndarray) -> np.ndarray:
+        return CubicSpline(coarse, values, axis=0)(np.clip(fine, coarse[0], coarse[-1]))
+
+    def per_phase(values: np.ndarray) -> np.ndarray:  # the closure node ends one phase, starts the next
+        reaching = spline(values[reach_c], t_c[reach_c], t_f[reach_f])
+        return np.concatenate([reaching, spline(values[manip_c], t_c[manip_c], t_f[manip_f])[1:]])
 
     out = {name: np.array(value, float) for name, value in v.items()}
     for name in ("theta", "tau"):
-        out[name] = per_phase(np.asarray(v[name], float), t_c, t_f)
+        out[name] = per_phase(np.asarray(v[name], float))
     # manipulation nodes k..N: multipliers; object at k+1..N (its start is fixed before)
-    t_cm, t_fm = t_c[nk_c:], t_f[problem.nk:]
-    out["lam"] = per_phase(np.asarray(v["lam"], float), t_cm, t_fm)
+    t_cm, t_fm = t_c[manip_c], np.clip(t_f[manip_f], t_c[nk_c], t_c[-1])
+    out["lam"] = spline(np.asarray(v["lam"], float), t_cm, t_fm)
     q_c = np.asarray(solution.derived["q_obj"], float)[nk_c:]
     rots = Rotation.from_matrix(np.stack([q[3:12].reshape(3, 3).T for q in q_c]))
-    from scipy.spatial.transform import Slerp
-
-    R = Slerp(t_cm, rots)(np.clip(t_fm, t_cm[0], t_cm[-1])).as_matrix()
-    centre = per_phase(q_c[:, :3], t_cm, t_fm)
+    R = RotationSpline(t_cm, rots)(t_fm).as_matrix()
+    centre = spline(q_c[:, :3], t_cm, t_fm)
     q_f = np.concatenate([centre, np.stack([r.T.ravel() for r in R])], axis=1)
     out["q_obj"] = q_f[1:]
     return out
+
+
+def _per_node(solution, name: str) -> float:
+    """An objective value comparable between grids: J3 sums over the manipulation nodes
+    (eq. 4.49), so per node; the others as they are."""
+    value = solution.objectives[name]
+    return value / (int(solution.info["N_m"]) + 1) if name == "J3" else value
 
 
 def compare(coarse, fine) -> LevelChange:
@@ -120,11 +147,7 @@ def compare(coarse, fine) -> LevelChange:
     th_c, th_f = np.asarray(coarse.variables["theta"], float), np.asarray(fine.variables["theta"], float)[::step]
     tau_c, tau_f = np.asarray(coarse.variables["tau"], float), np.asarray(fine.variables["tau"], float)[::step]
     scale = np.maximum(np.ptp(tau_c, axis=0), 0.01 * np.asarray(coarse.info["torque_bounds"], float))
-    def per_node(solution, name):  # J3 sums over the manipulation nodes (eq. 4.49)
-        value = solution.objectives[name]
-        return value / (int(solution.info["N_m"]) + 1) if name == "J3" else value
-
-    rel = {name: (per_node(fine, name) - per_node(coarse, name)) / max(abs(per_node(coarse, name)), 1e-12)
+    rel = {name: (_per_node(fine, name) - _per_node(coarse, name)) / max(abs(_per_node(coarse, name)), 1e-12)
            for name in coarse.objectives}
     dur = tuple((f - c) / c for c, f in zip(coarse.durations, fine.durations))
     diff = th_f - th_c
@@ -138,12 +161,9 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
     changes between consecutive levels (see the module docstring). With ``out``, each
     level's solution is saved in ``out/level_<L>`` and the report in ``refine.md`` and
     ``refine.json``."""
-    from dmocc.audit import audit
-
-    solutions, changes, t0 = [], [], time.perf_counter()
+    solutions, problems, t0 = [], [], time.perf_counter()
     for level in range(levels):
-        factor = 2**level
-        sc = refined(scenario, factor)
+        sc = refined(scenario, 2**level)
         log(f"[level {level}] N_k = {sc.nodes_reaching}, N_m = {sc.nodes_manipulation}: building ...")
         problem = sc.problem()
         if level == 0:
@@ -153,28 +173,56 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
         else:
             guess = interpolate(solutions[-1], problem)
         # every level minimises the level-0 weighted sum (the terms scaled as level 0 was)
-        sol = problem.solve(objective, initial_guess=guess, scaling=solutions[0] if solutions else None)
-        sol.audit = audit(sol, problem.model)
-        sol.info["audit"] = sol.audit.to_dict()
-        log(f"[level {level}] {objective}: {sol.status}, {sol.iterations} iterations, {sol.solve_time:.1f} s; "
-            f"audit {sol.audit.verdict()} ({time.perf_counter() - t0:.0f} s elapsed)")
+        sol = _solve_level(problem, objective, guess, solutions[0] if solutions else None,
+                           f"level {level - 1}, interpolated" if level else "J0's solution")
         if out is not None:
             sol.save(Path(out) / f"level_{level}")
-        if solutions:
-            changes.append(compare(solutions[-1], sol))
+        log(f"[level {level}] {objective}: {sol.status}, {sol.iterations} iterations, {sol.solve_time:.1f} s; "
+            f"audit {sol.audit.verdict()} ({time.perf_counter() - t0:.0f} s elapsed)")
+        problems.append(problem)
         solutions.append(sol)
+    weights = solutions[0]
+    for level in range(levels - 2, -1, -1):  # coarser levels on the finer levels' branch
+        here, finer = solutions[level], solutions[level + 1]
+        if not finer.success or compare(here, finer).converged() or _per_node(finer, objective) >= _per_node(here, objective):
+            continue
+        log(f"[level {level}] level {level + 1} found a lower {objective} ({_per_node(finer, objective):.5g} against "
+            f"{_per_node(here, objective):.5g}{' per node' if objective == 'J3' else ''}): solving again from it ...")
+        again = _solve_level(problems[level], objective, interpolate(finer, problems[level]), weights,
+                             f"level {level + 1}, restricted")
+        lower = again.success and _per_node(again, objective) < _per_node(here, objective)
+        log(f"[level {level}] {objective} from level {level + 1}: {again.status}, {again.iterations} iterations, "
+            f"{_per_node(again, objective):.5g}: {'kept' if lower else 'not lower, the first solution kept'} "
+            f"({time.perf_counter() - t0:.0f} s elapsed)")
+        if lower:
+            solutions[level] = again
+            if out is not None:
+                again.save(Path(out) / f"level_{level}")
+    changes = [compare(c, f) for c, f in zip(solutions, solutions[1:])]
     if out is not None:
         write_report(scenario, objective, solutions, changes, Path(out))
     return solutions, changes
 
 
+def _solve_level(problem, objective: str, guess, weights, origin: str):
+    """One level's solve from ``guess`` (``origin``: where it came from), audited."""
+    from dmocc.audit import audit
+
+    sol = problem.solve(objective, initial_guess=guess, scaling=weights, progress=True)
+    sol.audit = audit(sol, problem.model)
+    sol.info["audit"] = sol.audit.to_dict()
+    sol.info["refine_start"] = origin
+    return sol
+
+
 def report(scenario: Scenario, objective: str, solutions: list, changes: list[LevelChange]) -> str:
     """The refinement study as Markdown."""
     lines = [f"# Mesh refinement: {scenario.name}, {objective}", "",
-             "| level | N_k + N_m | success | iterations | solve (s) | " + objective + " | T_k (s) | T_m (s) | audit |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| level | N_k + N_m | start | success | iterations | solve (s) | " + objective + " | T_k (s) | T_m (s) | audit |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for level, s in enumerate(solutions):
-        lines.append(f"| {level} | {s.info['N_k']} + {s.info['N_m']} | {s.success} | {s.iterations} | "
+        lines.append(f"| {level} | {s.info['N_k']} + {s.info['N_m']} | {s.info.get('refine_start', '')} | "
+                     f"{s.success} | {s.iterations} | "
                      f"{s.solve_time:.1f} | {s.objectives[objective]:.5g} | {s.durations[0]:.4f} | "
                      f"{s.durations[1]:.4f} | {s.audit.verdict()} |")
     lines += ["", "Changes from the next coarser level (at its nodes):", "",
@@ -194,6 +242,7 @@ def write_report(scenario: Scenario, objective: str, solutions: list, changes: l
     (out / "refine.json").write_text(json.dumps({
         "scenario": scenario.name, "objective": objective,
         "levels": [{"N_k": s.info["N_k"], "N_m": s.info["N_m"], "success": s.success, "iterations": s.iterations,
-                    "solve_time": s.solve_time, "objectives": s.objectives, "durations": s.durations,
+                    "start": s.info.get("refine_start"), "solve_time": s.solve_time, "objectives": s.objectives,
+                    "durations": s.durations,
                     "audit": s.audit.verdict()} for s in solutions],
         "changes": [{**asdict(c), "converged": c.converged()} for c in changes]}, indent=2, default=float))

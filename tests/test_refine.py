@@ -72,3 +72,61 @@ def test_the_finer_grid_poses_the_default_grids_ramps(tip_pinch_j0, fine_tip_pin
         speed = [quad(lambda t: ramp * (t * t + t + 1.0 / 6.0), (i - 1) / 2, i / 2)[0] for i in range(1, len(b_f) + 1)]
         np.testing.assert_allclose(b_f, speed, rtol=1e-12)
         np.testing.assert_allclose(np.add.reduceat(b_f, range(0, len(b_f), 2)), b_c, rtol=1e-12)
+
+
+class _Solution:
+    """A stand-in solution: ``value`` is its objective (J2), ``theta`` its joint angles."""
+
+    def __init__(self, level: int, value: float, origin: str, theta: float = 0.0):
+        n = 3 * 2**level
+        self.objective, self.objectives, self.success = "J2", {"J2": value}, True
+        self.status, self.iterations, self.solve_time = "Solve_Succeeded", 1, 0.0
+        self.info = {"N_k": n, "N_m": n, "torque_bounds": [1.0], "refine_start": origin}
+        self.durations = (0.5, 0.5)
+        self.variables = {"theta": np.full((2 * n + 1, 1), theta), "tau": np.zeros((2 * n + 1, 1))}
+
+
+def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monkeypatch):
+    """Level 2 finds an optimum 20 % lower (and 10 deg away) than the one levels 0 and 1 were
+    warm-started into: level 1 is solved again from level 2 restricted to its grid, and kept
+    because it is lower; then level 0 from the new level 1, kept only if lower (here it is
+    not: the first level-0 solution stays). Level 2's own start is level 1 interpolated."""
+    import dmocc.refine as refine_module
+
+    first = {0: 1.0, 1: 1.0, 2: 0.8}  # J2 of each level's first solve
+    again = {1: (0.81, 0.17), 0: (1.2, 0.17)}  # (J2, theta) of a level solved from the finer one
+    calls = []
+
+    class Problem:
+        def __init__(self, level):
+            self.level = level
+
+        def solve(self, objective, initial_guess=None, scaling=None, progress=False):
+            if objective == "J0":
+                return _Solution(0, 9.0, "")
+            restricted = isinstance(initial_guess, dict) and initial_guess.get("from") == self.level + 1
+            calls.append((self.level, "restricted" if restricted else "first"))
+            if restricted:
+                value, theta = again[self.level]
+                return _Solution(self.level, value, "", theta)
+            return _Solution(self.level, first[self.level], "", 0.0 if self.level < 2 else 0.17)
+
+    class Scenario:
+        def __init__(self, level):
+            self.nodes_reaching = self.nodes_manipulation = 3 * 2**level
+            self.level = level
+
+        def problem(self):
+            return Problem(self.level)
+
+    monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
+    monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": int(np.log2(sol.info["N_k"] // 3))})
+    monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
+        "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
+    monkeypatch.setattr(Problem, "model", None, raising=False)
+    solutions, changes = refine_module.refine(Scenario(0), "J2", levels=3, log=lambda line: None)
+    assert calls == [(0, "first"), (1, "first"), (2, "first"), (1, "restricted"), (0, "restricted")]
+    assert [s.objectives["J2"] for s in solutions] == [1.0, 0.81, 0.8]
+    assert [s.info["refine_start"] for s in solutions] == ["J0's solution", "level 2, restricted",
+                                                           "level 1, interpolated"]
+    assert not changes[0].converged() and changes[1].converged()  # 0 -> 1 still differs by 19 %

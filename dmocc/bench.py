@@ -196,7 +196,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
     ``repeats``, and the IPOPT/SQP ratio of the time per iteration on each scenario's J0 problem. With
     ``dmocc --compile bench grasp`` the kernels (constraints and derivatives) are compiled (and cached) first."""
     from dmocc.compiled import compiler
-    from dmocc.grasp import OBJECTIVES
+    from dmocc.objectives import THESIS
     from dmocc.scenario import available, load
 
     where = "compiled with " + compiler() if compiler() else "CasADi virtual machine"
@@ -211,7 +211,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
         build = problem.build_time
         entry = {"problem_build_s": build, "size": problem.problem_size(), "ipopt": {}}
         base = None
-        for objective in OBJECTIVES:
+        for objective in THESIS:
             times, sol = [], None
             for _ in range(repeats):
                 sol = problem.solve(objective, initial_guess=None if objective == "J0" else base)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dmocc.objectives import THESIS
 from dmocc.solution import writable_directory
 
 
@@ -467,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the solution directory (metadata.json + arrays.npz). Exits 1 if the solve fails "
                                    "(the failed result and its per-group violations are still written).")
     p.add_argument("scenario", help="scenario name or .toml file")
-    p.add_argument("--objective", default="J0", choices=["J0", "J1", "J2", "J3", "J4"],
+    p.add_argument("--objective", default="J0", choices=THESIS,
                    help="J0 unity (feasibility), J1 contact centroid, J2 torque rate, J3 normal forces, J4 comfort")
     p.add_argument("--out", required=True, help="solution directory to write")
     p.add_argument("--guess", help="a solution directory to start from (default: the scenario's kinematic guess); "
@@ -547,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and durations by < 5 % and the joints by < 2 deg RMS (issue 22). The finest "
                                    "level (4N = 120 + 120 nodes at the default grid) takes 2-5 minutes.")
     p.add_argument("scenario", help="scenario name or .toml file")
-    p.add_argument("--objective", default="J2", choices=["J0", "J1", "J2", "J3", "J4"], help="default J2")
+    p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
     p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")
     p.add_argument("--out", help="directory for level_<L>/ solutions, refine.md and refine.json")
     p.set_defaults(func=_refine)
@@ -659,7 +660,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=1, help="grasp: solves per objective for the median")
     p.add_argument("--no-sqp", action="store_true", help="grasp: skip the SQP (ProxQP) comparison")
     p.add_argument("--draws", type=int, default=8, help="study: random draws (cases)")
-    p.add_argument("--objective", action="append", choices=["J0", "J1", "J2", "J3", "J4"],
+    p.add_argument("--objective", action="append", choices=THESIS,
                    help="study: objectives per case (repeatable; default J0)")
     p.set_defaults(func=_bench)
     return parser

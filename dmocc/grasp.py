@@ -63,6 +63,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import qr
 
+from dmocc import objectives
 from dmocc.lagrangian import damping_velocity, internal_constraints, object_mechanics, rigid_body_null_space
 from dmocc.program import GuessMismatch, MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
@@ -73,7 +74,6 @@ from hand_models.description import load_description
 from hand_models.objects import Box, Cylinder, default_face
 from hand_models.loading import BUNDLED
 
-OBJECTIVES = ("J0", "J1", "J2", "J3", "J4")
 # Weight of each of the two smoothing terms (the torque rate of every joint over its torque
 # scale, the contact forces' rate over the object's weight; each scaled by its value at the
 # start) in every objective. Without them J0, J1, J3 and J4 leave the torques free between what
@@ -94,13 +94,6 @@ _BOUND_KEYS = {"base": "forearm", "arm": "forearm", "wrist": "wrist", "thumb": "
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
 _CONTACT_DEPTH = 0.5e-3  # m: how far a contact digit's clearance rows may go below zero (its axis is one radius off)
 _CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
-OBJECTIVE_NAMES = {
-    "J0": "unity (feasibility), eq. 4.46",
-    "J1": "grasp contact polygon centroid, eq. 4.47 (m^2)",
-    "J2": "rate of change of control torques, eq. 4.48 (N^2 m^2 s^-1)",
-    "J3": "normal contact forces, eq. 4.49 (N^2)",
-    "J4": "comfortable joint flexion, eq. 4.50 (-)",
-}
 
 
 # IPOPT settings by start, measured on the four chapter 5 studies (docs/chapter5_report.md).
@@ -747,7 +740,9 @@ class GraspProblem:
         lam = prog.new_variables("lam", (nm + 1, self.n_lam), lam_lo, lam_hi)
         rho, rho_o = self._contact_point_variables(prog)
         o_obj = prog.new_variables("o_obj", (nc, 3), -1.5, 1.5) if self.rows == 4 else ca.SX(nc, 0)
-        weights = prog.new_parameters("weights", (5,), [1.0, 0, 0, 0, 0])
+        self.objective_names = objectives.names()  # the weights' order, as registered when built
+        self._per_node = [objectives.get(name).per_node for name in self.objective_names]
+        weights = prog.new_parameters("weights", (len(self.objective_names),), objectives.weights("J0"))
         self.smoothing = prog.new_parameters("smoothing", (2,), [0.0, 0.0])
         numbers = self._numbers()
         self.numbers = prog.new_parameters("scenario numbers", (sum(v.size for v in numbers.values()),))
@@ -926,18 +921,13 @@ class GraspProblem:
         prog.add_constraint(ca.dot(qo(N - 1)[3:12], qo(N)[3:12]) - (1.0 + 2.0 * np.cos(accel)), 0.0, np.inf,
                             group="object acceleration", label=f"node {N}")
 
-        # --- objectives J1..J4 (eq. 4.47-4.50), weighted by parameters
-        j1 = 0.5 * ca.sumsqr(F["centroid"](qs[k], rho) - q_ini[0:3])
-        sel = np.where(~self.forearm)[0].tolist()
-        j2 = 0  # the integral of |d tau / dt|^2 / 2 of the piecewise linear torques
-        for n in range(N):
-            j2 += 0.5 * ca.sumsqr(tau[n + 1, sel] - tau[n, sel]) / dt(n)
-        j3 = 0.5 * ca.sumsqr(ca.vertcat(*normal_forces))
-        fingers = np.where(~self.arm)[0].tolist()
-        mid = (self.upper + self.lower) / 2
-        span = self.upper - self.lower
-        j4 = 0.5 * ca.sumsqr((theta[k, fingers].T - mid[fingers]) / span[fingers])
-        prog.add_cost(weights[0], "J0")
+        # --- the objectives (J0-J4, eq. 4.46-4.50, and any registered ones), weighted by parameters
+        terms = objectives.Terms(theta=theta, tau=tau, dt=dt, nk=k, N=N, contact_centroid=F["centroid"](qs[k], rho),
+                                 object_start=q_ini, normal_forces=normal_forces, arm=self.arm,
+                                 forearm=self.forearm, lower=self.lower, upper=self.upper)
+        names = self.objective_names
+        exprs = {name: objectives.get(name).expression(terms) for name in names}
+        prog.add_cost(weights[0] * exprs[names[0]], names[0])
         # smoothing (a small term in every objective; the thesis' objectives leave the motion
         # between the nodes free): the torque rate of every joint relative to its torque scale,
         # and the contact forces' rate relative to the object's weight (spin moments: weight x
@@ -967,10 +957,11 @@ class GraspProblem:
         for j in range(nm):
             rate_lam += 0.5 * ca.sumsqr((lam[j + 1, :] - lam[j, :]) / lam_scale) / dtm
         prog.add_cost(self.smoothing[0] * rate_tau + self.smoothing[1] * rate_lam, "smoothing")
-        for i, (name, expr) in enumerate((("J1", j1), ("J2", j2), ("J3", j3), ("J4", j4))):
-            prog.add_cost(weights[i + 1] * expr, name)
+        for i, name in enumerate(names[1:], start=1):
+            prog.add_cost(weights[i] * exprs[name], name)
         x_all, p_all = prog.decision_symbols(), prog.parameter_symbols()
-        self.objective_function = ca.Function("objectives", [x_all, p_all], [ca.vertcat(j1, j2, j3, j4)])
+        self.objective_function = ca.Function("objectives", [x_all, p_all],
+                                              [ca.vertcat(*(exprs[name] for name in names[1:]))])
         self.smoothing_function = ca.Function("smoothing", [x_all, p_all], [ca.vertcat(rate_tau, rate_lam)])
         self._pose_numbers()
 
@@ -1196,7 +1187,8 @@ class GraspProblem:
     # ------------------------------------------------------------------ solving
     def solve(self, objective: str = "J0", initial_guess=None, solver: str = "ipopt",
               options: dict | None = None, verbose: bool = False, progress: bool = False, scaling=None):
-        """Solve for ``objective`` (J0-J4 or a weight vector over J0..J4) from the default
+        """Solve for ``objective`` (a name of ``objective_names``, J0-J4 and any objective
+        registered when the problem was built, or a weight vector over them) from the default
         initial guess or a previous :class:`GraspSolution`.
 
         Each term of the cost is scaled by its value at the start, unless ``scaling`` is a
@@ -1215,7 +1207,7 @@ class GraspProblem:
         stderr (:meth:`MathematicalProgram.solve`)."""
         from dmocc.solution import GraspSolution
 
-        given = _objective_weights(objective)
+        given = objectives.weights(objective, self.objective_names)
         if initial_guess is None:
             values = self.default_initial_guess()
         elif isinstance(initial_guess, dict):
@@ -1247,7 +1239,7 @@ class GraspProblem:
         else:
             w = given.copy()
             at_guess = self.evaluate_objectives(x0)
-            for i, name in enumerate(OBJECTIVES[1:], start=1):
+            for i, name in enumerate(self.objective_names[1:], start=1):
                 if w[i] != 0:
                     w[i] /= max(at_guess[name], 1e-12)
             smoothing = SMOOTHING / np.maximum(np.ravel(np.asarray(self.smoothing_function(x0, self.program.parameter_values()),
@@ -1313,11 +1305,13 @@ class GraspProblem:
         if not {"weights", "scaled_weights", "smoothing"} <= set(mult):
             raise ValueError(f"scaling: the solution of {getattr(solution, 'scenario', '?')} / "
                              f"{getattr(solution, 'objective', '?')} carries no weights (saved without multipliers?)")
-        if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
+        if np.shape(mult["weights"]) != given.shape or not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
             raise ValueError(f"scaling: the solution minimised the weights {np.ravel(mult['weights']).tolist()} "
-                             f"over J0..J4, not {np.ravel(given).tolist()}")
+                             f"over {', '.join(self.objective_names)}, not {np.ravel(given).tolist()}")
         w = np.array(mult["scaled_weights"], float)
-        w[OBJECTIVES.index("J3")] *= (int(solution.info["N_m"]) + 1) / (self.nm + 1)
+        for i, per_node in enumerate(self._per_node):  # sums over the manipulation nodes
+            if per_node:
+                w[i] *= (int(solution.info["N_m"]) + 1) / (self.nm + 1)
         return w, np.ravel(np.asarray(mult["smoothing"], float)).copy()
 
     def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
@@ -1330,15 +1324,17 @@ class GraspProblem:
             return None
         if mult["lam_x"].size != self.program.num_vars or mult["lam_g"].size != self.program.num_constraints:
             return None
-        if not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0) or np.size(mult["smoothing"]) != 2:
+        if np.shape(mult["weights"]) != given.shape or not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0) \
+                or np.size(mult["smoothing"]) != 2:
             return None
         return (mult["lam_x"], mult["lam_g"], np.asarray(mult["scaled_weights"], float),
                 np.ravel(np.asarray(mult["smoothing"], float)))
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
-        """J1..J4 (unweighted) at a flat variable vector."""
+        """The objectives' values (unweighted; J0 is 1) at a flat variable vector."""
         vals = np.asarray(self.objective_function(x, self.program.parameter_values())).ravel()
-        return {"J0": 1.0, **{f"J{i + 1}": float(v) for i, v in enumerate(vals)}}
+        first, *rest = self.objective_names
+        return {first: 1.0, **{name: float(v) for name, v in zip(rest, vals)}}
 
     def quality_at_closure(self, solution) -> dict[str, float]:
         """Grasp quality of a solution at the closure node: the thesis' isotropy Q1 and
@@ -1447,16 +1443,3 @@ def _step_change(a, b, c):
 
 def _skew(v):
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
-def _objective_weights(objective) -> np.ndarray:
-    if isinstance(objective, str):
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES} or a weight vector, not {objective!r}")
-        w = np.zeros(5)
-        w[OBJECTIVES.index(objective)] = 1.0
-        return w
-    w = np.asarray(objective, float)
-    if w.shape != (5,):
-        raise ValueError("a weighted objective needs 5 weights (J0..J4)")
-    return w

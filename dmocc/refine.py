@@ -43,6 +43,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
+from dmocc import objectives
 from dmocc.scenario import Scenario, with_values
 
 
@@ -138,7 +139,7 @@ def _per_node(solution, name: str) -> float:
     """An objective value comparable between grids: J3 sums over the manipulation nodes
     (eq. 4.49), so per node; the others as they are."""
     value = solution.objectives[name]
-    return value / (int(solution.info["N_m"]) + 1) if name == "J3" else value
+    return value / (int(solution.info["N_m"]) + 1) if objectives.get(name).per_node else value
 
 
 def compare(coarse, fine) -> LevelChange:

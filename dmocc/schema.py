@@ -32,9 +32,11 @@ from hand_models.schema import (Finite, HandDescriptionFile, HandParameters, Nam
                                 SchemaError, ThumbModelsFile, Vector3, reference, schema_errors)
 from hand_models.schema import Table as _Table
 
+from dmocc.objectives import THESIS
+
 Angle = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)]  # deg
 NodeCount = Annotated[int, Field(strict=True, ge=2)]
-OBJECTIVE_NAMES = ("J0", "J1", "J2", "J3", "J4")
+OBJECTIVE_NAMES = THESIS  # study files name the thesis' objectives (dmocc.objectives)
 
 
 def _nonzero(v: list[float] | None, key: str) -> None:

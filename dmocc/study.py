@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from dmocc.grasp import OBJECTIVE_NAMES, OBJECTIVES
+from dmocc import objectives
 from dmocc.scenario import Scenario, load
 from dmocc.audit import audit, audit_table
 
@@ -36,9 +36,9 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
     problem = sc.problem()
     _log(f"[{sc.name}] built in {problem.build_time:.1f} s: {problem.problem_size()}")
     solutions = {}
-    for objective in OBJECTIVES:
+    for objective in objectives.THESIS:
         guess = None if objective == "J0" else solutions["J0"]
-        _log(f"[{sc.name}] solving {objective} ({OBJECTIVE_NAMES[objective]}) ...")
+        _log(f"[{sc.name}] solving {objective} ({objectives.get(objective).description}) ...")
         sol = problem.solve(objective, initial_guess=guess, solver=solver, verbose=verbose, progress=progress)
         sol.info["quality"] = problem.quality_at_closure(sol)
         sol.audit = audit(sol, problem.model)
@@ -120,7 +120,7 @@ QUALITY_ROWS = ("Q1", "Q2", "sigma_min_G", "epsilon_L1", "force_closure")
 
 
 def write_tables(sc: Scenario, problem, solutions: dict, out: Path) -> dict:
-    objs = [o for o in OBJECTIVES if o in solutions]
+    objs = [o for o in objectives.names() if o in solutions]
     cross = {i: {j: solutions[j].objectives[i] for j in objs} for i in ("J1", "J2", "J3", "J4")}
     durations = {j: solutions[j].durations for j in objs}
     quality = {j: solutions[j].info.get("quality", {}) for j in objs}

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dmocc.audit import audit
-from dmocc.grasp import OBJECTIVES
+from dmocc.objectives import THESIS as OBJECTIVES
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]

@@ -54,7 +54,6 @@ parameters, so one built solver serves every objective of a study.
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -64,8 +63,11 @@ import pinocchio as pin
 from scipy.linalg import qr
 
 from dmocc import objectives
+from dmocc.closure_quality import quality_at_closure
+from dmocc.initial_guess import kinematic_guess
+from dmocc.solve_strategy import solve
 from dmocc.lagrangian import damping_velocity, internal_constraints, object_mechanics, rigid_body_null_space
-from dmocc.program import GuessMismatch, MathematicalProgram
+from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from hand_models import load_hand
 from hand_models.contact_geometry import (BOX_COVER_BULGE, BOX_COVER_BULGE_AWAY, clearance_spheres, contact_surface,
@@ -74,76 +76,11 @@ from hand_models.description import load_description
 from hand_models.objects import Box, Cylinder, default_face
 from hand_models.loading import BUNDLED
 
-# Weight of each of the two smoothing terms (the torque rate of every joint over its torque
-# scale, the contact forces' rate over the object's weight; each scaled by its value at the
-# start) in every objective. Without them J0, J1, J3 and J4 leave the torques free between what
-# the nodes need: the tip pinch at N_k = N_m = 20 had torques off the motion's inverse dynamics
-# by up to 97 % of their range (J0) and a replayed reach 470 deg off at closure; with the torque
-# rate over the bounds at 1e-2 the median error fell to 0.05 % and the replay at half the reach
-# to 1-2 deg (1e-3: the same medians, twice the replay errors). Over the bounds (20 N m for the
-# forearm, 1 N m for a thumb joint that works with 0.02 N m) the light joints' torques were
-# hardly smoothed: they jumped at closure (RNEA 30-60 % off there); over the spread of their
-# gravity torques over the joint ranges 12 %, but the forearm (a 5 N m spread, 0.3 N m used in
-# a pinch) then spiked at closure in J2 (RNEA 28 %); hence the torques' range along the guess.
-# At 1e-2 the forearm, which J2 leaves out, still decelerated in two steps at the closure node
-# and kinked at lift-off in the box grasps (palmar J2: RNEA 17 % of its range off at closure,
-# oscillation 0.16); at 1e-1 (with six support steps) 6 % and 0.095.
-SMOOTHING = 1e-1
 # the scenario's [torque_bounds] key of each joint role of the hand description
 _BOUND_KEYS = {"base": "forearm", "arm": "forearm", "wrist": "wrist", "thumb": "thumb", "finger": "fingers"}
 _CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
 _CONTACT_DEPTH = 0.5e-3  # m: how far a contact digit's clearance rows may go below zero (its axis is one radius off)
 _CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
-
-
-# IPOPT settings by start, measured on the four chapter 5 studies (docs/chapter5_report.md).
-# From a kinematic guess (J0, feasibility): the monotone barrier from mu = 1e-2 (44-105
-# iterations on the four J0s); the adaptive rule is the retry (before the node-0 coupling row
-# went, it solved the soft tip pinch's J0 in 52 iterations where the monotone one crawled past
-# 600; as the first attempt its tip pinch X0 sat near the duration bounds, 0.962 s of 1 s, and
-# J2 from there did not lengthen the motion). From a solution (J1-J4 warm-started from J0):
-# the adaptive rule, with the start pushed at most 1e-6 into its bounds (IPOPT's default 1e-2
-# throws a feasible start 8e-2 off its constraints; the adaptive rule sets its own barrier
-# parameter: mu_init 1e-4, 1e-3 and IPOPT's 0.1 gave the same 1701 iterations); the retry is the
-# monotone barrier from mu = 1e-4. As the first attempt that one solved all 16 warm starts (at
-# most 795 iterations) but took 90 s for the 16 against 134 s, and 6 of them over 5 s against
-# 3; as the retry it solves the lateral pinch's J4 in 512 iterations, where the adaptive rule
-# crawls past 3000 (and IPOPT's default settings, the retry before, took 2788). Since the
-# contact-point bounds that touch the digit cylinders went (``_contact_point_variables``), the
-# adaptive first attempt solves all 16 warm starts, at most 400 iterations (lateral J4; 1869
-# for the four studies with their J0s); the monotone barrier from mu = 1e-3 as the first
-# attempt took 2381 (lateral J4 193, the tip pinches' J4s 425 and 468 against 46 and 83).
-_FROM_GUESS = {"mu_strategy": "monotone", "mu_init": 1e-2}
-_FROM_GUESS_RETRY = {"mu_strategy": "adaptive"}
-# From a solution IPOPT also stops after 3 (not 10) acceptable iterations in a row (errors below
-# 1e-5, objective change below 1e-8; dmocc.program): the four studies took 1701 iterations
-# against 1869 with the same objective values to three digits (palmar J1 +0.03%); after 1
-# the lateral pinch's J2 and J3 ended 2% above their optima.
-# The constraint multipliers take the step that least increases the dual infeasibility
-# ("safer-min-dual-infeas"), not the primal step (IPOPT's default), so that they follow the
-# new objective's optimum instead of lagging behind the primal iterates: the 16 warm starts
-# took 1061 iterations against 1511 (the four studies 1251 against 1701; the lateral pinch's
-# J4 128 against 321, the palmar pinch's J2 194 against 243 and J3 115 against 170), every
-# objective value the same to four digits or lower (the soft tip pinch's J2 0.157 against
-# 0.423, the lateral pinch's J2 8.4e-6 against 1.5e-5). "full" took the lateral J4 to 1030
-# iterations, and "primal-and-full" the palmar J2 to 294; on the J0s (from the kinematic
-# guess) this rule took 37-313 iterations against 24-80.
-_FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "acceptable_iter": 3,
-                  "alpha_for_y": "safer-min-dual-infeas"}
-# the retry as measured above: the primal step for the multipliers
-_FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "alpha_for_y": "primal", "mu_strategy": "monotone", "mu_init": 1e-4}
-# iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
-# studies), the warm-started ones at most 423 (lateral J2; since the bounds went, 400 for
-# lateral J4); beyond that IPOPT was crawling
-_FIRST_MAX_ITER = 600
-# From a solution of the same objective, with its multipliers (dmocc.program.WARM_START): the
-# monotone barrier from mu = 1e-7, at most 150 iterations before the attempts above. The 20
-# study solutions re-solved from themselves: 16 stop at iteration 0, four (stopped by IPOPT at
-# its acceptable level) take 50-70; from mu = 1e-9 two of those four ran to their cap. Since
-# the contact-point bounds went: 13 at iteration 0, six in 32-69, and the soft tip pinch's J1
-# (9e-22 at its optimum) fails the restart and takes 15 more (433 for the 20).
-_FROM_OPTIMUM = {"mu_strategy": "monotone", "mu_init": 1e-7}
-_FROM_OPTIMUM_MAX_ITER = 150
 
 
 def joint_torque_bounds(scenario: Scenario, description, joint_names: list[str]) -> np.ndarray:
@@ -154,10 +91,6 @@ def joint_torque_bounds(scenario: Scenario, description, joint_names: list[str])
         given = scenario.torque_bounds.get(_BOUND_KEYS[description.roles[name]])
         out.append(float(given) if given is not None else float(description.torque_bounds[name]))
     return np.array(out)
-
-
-def _describe(options: dict) -> str:
-    return ", ".join(f"{k} = {v}" for k, v in options.items()) or "default settings"
 
 
 def _hand_source(scenario: Scenario) -> str:
@@ -1094,95 +1027,8 @@ class GraspProblem:
 
     # ------------------------------------------------------------------ initial guess
     def default_initial_guess(self) -> dict[str, np.ndarray]:
-        """A kinematic guess: reaching interpolates the joint angles from the start
-        posture to the closure posture; during manipulation the forearm turns about the
-        elbow to achieve the task while the object moves rigidly with the palm; torques
-        are the static gravity torques, contact forces share the object's weight and
-        squeeze it along the contact normals."""
-        model, N, k, nm = self.model, self.N, self.nk, self.nm
-        th_g = self.closure["theta"]
-        theta = np.empty((N + 1, model.nu))
-        for n in range(k + 1):
-            s = 0.5 - 0.5 * np.cos(np.pi * n / k)
-            theta[n] = self.theta_start + s * (th_g - self.theta_start)
-        arm_motion = self._manipulation_arm_motion()
-        S = self.support
-        for j, n in enumerate(range(k + 1, N + 1)):  # from node k+S, when the object leaves its support
-            s = 0.5 - 0.5 * np.cos(np.pi * max(j + 1 - S, 0) / (nm - S))
-            theta[n] = th_g + s * arm_motion
-        theta = np.clip(theta, self.lower, self.upper)
-        data = model.pin_model.createData()
-        palm = self._palm_joint()
-        pin.forwardKinematics(model.pin_model, data, th_g)
-        ref_pose = data.oMi[palm].copy()
-        obj_pose0 = pin.SE3(self.obj_rotation, self.q_obj_start[:3])
-        q_obj = np.empty((nm, 12))
-        for j, n in enumerate(range(k + 1, N + 1)):
-            pin.forwardKinematics(model.pin_model, data, theta[n])
-            pose = data.oMi[palm] * ref_pose.inverse() * obj_pose0
-            q_obj[j] = self.obj.director_q(pose.translation, pose.rotation)
-        tau = np.array([pin.computeGeneralizedGravity(model.pin_model, data, theta[n]) for n in range(N + 1)])
-        tmax = self.torque_bounds
-        tau = np.clip(tau, -0.9 * tmax, 0.9 * tmax)
-        lam = np.zeros((nm + 1, self.n_lam))
-        weight = -self.obj.mass * model.gravity / self.nc
-        squeeze = 2.0 * np.linalg.norm(weight) / max(self.scenario.friction, 0.1)
-        for j in range(1, nm + 1):  # zero at the closure node, rising while the support holds the object
-            qo = q_obj[j - 1]
-            for c in range(self.nc):
-                n_obj = self.obj.contact_frame(qo, self.closure["rho_obj"][c], self.faces[c])[:, 0]
-                lam[j, self.rows * c:self.rows * c + 3] = min(j / self.support, 1.0) * (weight - squeeze * n_obj)
-        guess = {"theta": theta, "tau": tau, "T": np.full(2, self.scenario.duration_initial), "q_obj": q_obj,
-                 "lam": lam, "rho": self.closure["rho"], "rho_obj": self.closure["rho_obj"]}
-        if self.rows == 4:
-            q = model.director_q(th_g)
-            o = np.zeros((self.nc, 3))
-            for c in range(self.nc):
-                _, _, qb = self._digit(q, c, self.closure["rho"][c])
-                n_obj = self.obj.contact_frame(self.q_obj_start, self.closure["rho_obj"][c], self.faces[c])[:, 0]
-                o[c] = self.obj_rotation.T @ np.cross(np.asarray(qb[9:12]).ravel(), n_obj)
-            guess["o_obj"] = o
-        return guess
-
-    def _palm_joint(self) -> int:
-        """The Pinocchio joint that moves the palm: that of the body the first digit's first
-        link hangs from, past massless intermediate joints (0, the universe, for a hand fixed
-        to the ground at its palm)."""
-        pm = self.model.pin_model
-        bodies = {b.pin_joint for b in self.model.bodies}
-        first = next(iter(self.description.digits.values()))[0]
-        joint = pm.parents[pm.frames[pm.getFrameId(first)].parentJoint]
-        while joint != 0 and joint not in bodies:
-            joint = pm.parents[joint]
-        return int(joint)
-
-    def _manipulation_arm_motion(self) -> np.ndarray:
-        """Joint-angle change of the arm that performs the task with a rigid grasp
-        (least squares on the palm's motion; the forearm and wrist joints only)."""
-        task = self.scenario.task
-        target = np.zeros(3)
-        if "lift" in task:
-            target[2] = 1.2 * float(task["lift"])
-        if "move" in task:
-            target = np.asarray(task["move"], float)
-        model = self.model
-        data = model.pin_model.createData()
-        th = self.closure["theta"]
-        pin.computeJointJacobians(model.pin_model, data, th)
-        pin.forwardKinematics(model.pin_model, data, th)
-        frame = self._palm_joint()
-        jac = pin.getJointJacobian(model.pin_model, data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        obj_offset = self.q_obj_start[:3] - data.oMi[frame].translation
-        lin = jac[:3] + _skew(obj_offset).T @ jac[3:]  # velocity of the object centre riding on the palm
-        lin = lin[:, self.arm]
-        step = np.zeros(model.nu)
-        step[self.arm] = np.linalg.lstsq(lin, target, rcond=None)[0]
-        if "turn" in task:
-            axis = np.asarray(task["turn_axis"], float)
-            axis /= np.linalg.norm(axis)
-            ang = jac[3:][:, self.arm]
-            step[self.arm] += np.linalg.lstsq(ang, np.radians(task["turn"]) * axis, rcond=None)[0]
-        return step
+        """The kinematic guess the solves start from (:func:`dmocc.initial_guess.kinematic_guess`)."""
+        return kinematic_guess(self)
 
     # ------------------------------------------------------------------ solving
     def solve(self, objective: str = "J0", initial_guess=None, solver: str = "ipopt",
@@ -1196,7 +1042,8 @@ class GraspProblem:
         then its weights are used, so that both grids minimise the same weighted sum
         (:meth:`_scaling_of`).
 
-        With IPOPT the settings depend on the start (``_FROM_GUESS``, ``_FROM_SOLUTION``), and
+        With IPOPT the settings depend on the start (:mod:`dmocc.solve_strategy`: ``_FROM_GUESS``,
+        ``_FROM_SOLUTION``), and
         a first attempt that fails within ``_FIRST_MAX_ITER`` (600) iterations is repeated once
         from the same start with the start's other settings (``_FROM_GUESS_RETRY``,
         ``_FROM_SOLUTION_RETRY``); the solution's iterations and time count both, its status
@@ -1205,130 +1052,7 @@ class GraspProblem:
         top of these; a ``max_iter`` among them means a single attempt (the restart, if there
         is one). ``verbose`` prints IPOPT's log, ``progress`` a live status line per attempt on
         stderr (:meth:`MathematicalProgram.solve`)."""
-        from dmocc.solution import GraspSolution
-
-        given = objectives.weights(objective, self.objective_names)
-        if initial_guess is None:
-            values = self.default_initial_guess()
-        elif isinstance(initial_guess, dict):
-            values = initial_guess
-        else:
-            values = initial_guess.variables
-        try:
-            x0 = self.program.pack(values)
-        except GuessMismatch as err:
-            origin = ""
-            if hasattr(initial_guess, "scenario"):
-                info = initial_guess.info
-                origin = f" from scenario {initial_guess.scenario} (N_k = {info.get('N_k')}, N_m = {info.get('N_m')})"
-            raise GuessMismatch(f"the initial guess{origin} does not fit scenario {self.scenario.name} "
-                                f"(N_k = {self.nk}, N_m = {self.nm}): {err}") from None
-        # Scale each objective term by its value at the initial guess, so that the solver sees
-        # a cost of order one whatever its units (J1 ~ 1e-6 m^2, J3 ~ 1e4 N^2); reported
-        # objective values are unscaled. The smoothing terms are scaled the same way, so their
-        # weight relative to the objective (and so the minimiser) depends on the start: a study
-        # starts J1-J4 from J0's solution. A solution of the same objective keeps the scaling
-        # it was solved with: at its own optimum a term can be nearly zero (J1 = 9e-22 at the
-        # soft tip pinch's X1), and scaling by that value (1e12) left IPOPT unable to converge
-        # again in 3600 iterations. ``scaling`` takes the weights of another grid's solution.
-        duals = self._multipliers_for(given, initial_guess) if solver == "ipopt" else None
-        if duals is not None:
-            w, smoothing = duals[2], duals[3]
-        elif scaling is not None:
-            w, smoothing = self._scaling_of(given, scaling)
-        else:
-            w = given.copy()
-            at_guess = self.evaluate_objectives(x0)
-            for i, name in enumerate(self.objective_names[1:], start=1):
-                if w[i] != 0:
-                    w[i] /= max(at_guess[name], 1e-12)
-            smoothing = SMOOTHING / np.maximum(np.ravel(np.asarray(self.smoothing_function(x0, self.program.parameter_values()),
-                                                                   float)), 1e-12)
-        self.program.set_parameter(self.weights, w)
-        self.program.set_parameter(self.smoothing, smoothing)
-        user = dict(options or {})
-        attempts = [(user, None)]  # (options, initial multipliers)
-        if solver == "ipopt":
-            first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
-                             else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
-            attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, None), ({**second, **user}, None)]
-            if duals is not None:
-                restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}
-                attempts.insert(0, (restart, duals[:2]))
-            if "max_iter" in user:  # a cap the user asked for is a cap: one attempt
-                attempts = attempts[:1]
-        attempts = [(opts, start_duals, x0) for opts, start_duals in attempts]  # each from x0
-        iterations, seconds, statuses, timings = 0, 0.0, [], {}
-        a = 0
-        while a < len(attempts):
-            opts, start_duals, x_start = attempts[a]
-            key = (solver, repr(sorted(opts.items())), verbose, start_duals is None)
-            if key not in self.solver_build_time:
-                self.solver_build_time[key] = self.program.prepare(solver, opts, verbose, start_duals is not None)
-            label = f"{self.scenario.name} {objective}" + (f" (attempt {a + 1})" if a else "")
-            result = self.program.solve(solver=solver, options=opts, initial_guess=x_start, verbose=verbose,
-                                        initial_duals=start_duals, progress=label if progress else None)
-            iterations, seconds = iterations + result.iterations, seconds + result.solve_time
-            for name, value in result.timings.items():
-                timings[name] = timings.get(name, 0.0) + value
-            statuses.append(result.status if start_duals is None else f"{result.status} (from its multipliers)")
-            if result.success:
-                break
-            if result.converged and "max_iter" not in user and x_start is x0:
-                # IPOPT converged and the Newton polish stopped just short of the tolerance
-                # (1.0e-9 against 1e-9, the palmar pinch's J1): continue from that optimum and
-                # its multipliers before a retry from the start, which (the tip pinch's J3 at
-                # 120 + 120 nodes) found another local optimum, 50 deg of joint motion away
-                restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER}
-                attempts.insert(a + 1, (restart, (result.lam_x, result.lam_g), result.x))
-            if (verbose or progress) and a + 1 < len(attempts):
-                where = "its optimum" if attempts[a + 1][2] is not x0 else "the same start"
-                print(f"{objective}: {result.status} after {result.iterations} iterations; "
-                      f"retrying from {where} with IPOPT's {_describe(attempts[a + 1][0])}",
-                      file=sys.stderr if progress else sys.stdout, flush=True)
-            a += 1
-        result.iterations, result.solve_time, result.timings = iterations, seconds, timings
-        result.status = "; retried: ".join(statuses)
-        return GraspSolution.from_result(self, objective, result, multipliers={
-            "lam_x": result.lam_x, "lam_g": result.lam_g, "weights": given, "scaled_weights": w,
-            "smoothing": np.asarray(smoothing, float)})
-
-    def _scaling_of(self, given: np.ndarray, solution) -> tuple[np.ndarray, np.ndarray]:
-        """The term weights and smoothing weights ``solution`` was solved with, for this grid:
-        J2 and the smoothing are integrals over time and J1 and J4 closure values, so their
-        weights carry over; J3 sums over the manipulation nodes (eq. 4.49), so its weight is
-        divided by the ratio of the node counts."""
-        mult = getattr(solution, "multipliers", None) or {}
-        if getattr(solution, "scenario", None) != self.scenario.name:
-            raise ValueError(f"scaling: the solution is of scenario {getattr(solution, 'scenario', None)!r}, "
-                             f"not {self.scenario.name!r}")
-        if not {"weights", "scaled_weights", "smoothing"} <= set(mult):
-            raise ValueError(f"scaling: the solution of {getattr(solution, 'scenario', '?')} / "
-                             f"{getattr(solution, 'objective', '?')} carries no weights (saved without multipliers?)")
-        if np.shape(mult["weights"]) != given.shape or not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0):
-            raise ValueError(f"scaling: the solution minimised the weights {np.ravel(mult['weights']).tolist()} "
-                             f"over {', '.join(self.objective_names)}, not {np.ravel(given).tolist()}")
-        w = np.array(mult["scaled_weights"], float)
-        for i, per_node in enumerate(self._per_node):  # sums over the manipulation nodes
-            if per_node:
-                w[i] *= (int(solution.info["N_m"]) + 1) / (self.nm + 1)
-        return w, np.ravel(np.asarray(mult["smoothing"], float)).copy()
-
-    def _multipliers_for(self, given: np.ndarray, start) -> tuple | None:
-        """``(lam_x, lam_g, scaled weights, smoothing weights)`` of ``start`` when it is a successful solution of
-        the objective ``given`` for this scenario (same digest and program size), else None."""
-        mult = getattr(start, "multipliers", None) or {}
-        if not (getattr(start, "success", False) and {"lam_x", "lam_g", "weights", "scaled_weights", "smoothing"} <= set(mult)):
-            return None
-        if getattr(start, "scenario_digest", None) != self.scenario.digest:
-            return None
-        if mult["lam_x"].size != self.program.num_vars or mult["lam_g"].size != self.program.num_constraints:
-            return None
-        if np.shape(mult["weights"]) != given.shape or not np.allclose(mult["weights"], given, rtol=1e-12, atol=0.0) \
-                or np.size(mult["smoothing"]) != 2:
-            return None
-        return (mult["lam_x"], mult["lam_g"], np.asarray(mult["scaled_weights"], float),
-                np.ravel(np.asarray(mult["smoothing"], float)))
+        return solve(self, objective, initial_guess, solver, options, verbose, progress, scaling)
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:
         """The objectives' values (unweighted; J0 is 1) at a flat variable vector."""
@@ -1337,45 +1061,8 @@ class GraspProblem:
         return {first: 1.0, **{name: float(v) for name, v in zip(rest, vals)}}
 
     def quality_at_closure(self, solution) -> dict[str, float]:
-        """Grasp quality of a solution at the closure node: the thesis' isotropy Q1 and
-        uniformity Q2 (eq. 3.29-3.30, from the grasp matrix and hand Jacobian of its contact
-        constraints, eq. 3.27-3.28; a soft contact's spin taken about its normal), sigma_min(G),
-        and from the contact points and normals
-        on the object the Ferrari-Canny epsilon (L1, 8-edge cones, the scenario's mu and
-        torsional friction, moments over the largest contact distance) and force closure."""
-        from quality import (ferrari_canny, force_closure, grasp_matrix, hand_jacobian, isotropy_index,
-                             min_singular_value, uniformity_index)
-
-        v = solution.variables
-        theta_k = v["theta"][self.nk]
-        q_k, p_k = (np.asarray(a) for a in self.functions["phi"](theta_k))
-        o_obj = v.get("o_obj", np.zeros((self.nc, 0)))
-        gq, go = (np.asarray(a) for a in self.functions["contact_jacobians"](
-            q_k, self.q_obj_start, v["rho"], v["rho_obj"], o_obj))
-        G = grasp_matrix(go, np.asarray(rigid_body_null_space(ca.DM(self.q_obj_start))))
-        H = hand_jacobian(gq, p_k)
-        qo = self.q_obj_start
-        rho_o = np.asarray(v["rho_obj"], float).reshape(self.nc, 3)
-        points = np.array([self.obj.point(qo, rho_o[c]) for c in range(self.nc)])
-        normals = -np.array([np.asarray(self.obj.contact_frame(qo, rho_o[c], self.faces[c]), float)[:, 0]
-                             for c in range(self.nc)])  # inward: the direction the digits push
-        if self.rows == 4:
-            # the soft finger's spin about the contact normal (SynGrasp's soft finger), not about
-            # the spin row's axis d3 x o: G's column (0, n), H's row n . omega of the digit, with
-            # omega = 1/2 sum_I d_I x d_I' (from d_I' = omega x d_I, orthonormal directors) in the joint rates
-            for c in range(self.nc):
-                n = normals[c]
-                G[:, 4 * c + 3] = np.concatenate([np.zeros(3), n])
-                body = self.model.body(self.scenario.contacts[c].body)
-                rows = slice(12 * body.index, 12 * body.index + 12)
-                d = np.asarray(q_k, float).ravel()[rows][3:12].reshape(3, 3)  # d1, d2, d3 as rows
-                pb = np.asarray(p_k, float)[rows][3:12]  # d(director velocities) / d(joint rates)
-                H[4 * c + 3] = 0.5 * sum(np.cross(n, d[i]) @ pb[3 * i:3 * i + 3] for i in range(3))
-        wrench = dict(points=points, normals=normals, centre=qo[0:3],
-                      model="hard" if self.rows == 3 else "soft", mu=self.scenario.friction,
-                      torsional_friction=self.scenario.torsional_friction)
-        return {"Q1": isotropy_index(G), "Q2": uniformity_index(H), "sigma_min_G": min_singular_value(G),
-                "epsilon_L1": ferrari_canny(**wrench), "force_closure": float(force_closure(**wrench))}
+        """Grasp quality of a solution at the closure node (:func:`dmocc.closure_quality.quality_at_closure`)."""
+        return quality_at_closure(self, solution)
 
     def normal_force_bound(self) -> float:
         """The least J3 (eq. 4.49) that any solution can have: a lower bound from the object's
@@ -1439,7 +1126,3 @@ def _step_change(a, b, c):
     db = [b[3 + 3 * i:6 + 3 * i] for i in range(3)]
     dc = [c[3 + 3 * i:6 + 3 * i] for i in range(3)]
     return sum(ca.dot(da[i], db[j]) * ca.dot(db[i], dc[j]) for i in range(3) for j in range(3))
-
-
-def _skew(v):
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])

@@ -11,6 +11,7 @@ from dmocc.lagrangian import hand_mechanics
 from dmocc.scenario import load
 from dmocc.simulate import simulate
 from dmocc.solution import GraspSolution
+from dmocc.solve_strategy import multipliers_for
 
 
 @pytest.fixture(scope="module")
@@ -193,9 +194,9 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     back.multipliers = {}
     cold = problem.solve("J0", initial_guess=back, options={"max_iter": 50})
     assert cold.iterations > again.iterations
-    assert problem._multipliers_for(np.eye(5)[3], sol0) is None  # J3 from a J0 solution
-    assert problem._multipliers_for(np.eye(5)[0], dataclasses.replace(sol0, scenario_digest="other")) is None
-    assert problem._multipliers_for(np.eye(5)[0], sol0) is not None
+    assert multipliers_for(problem, np.eye(5)[3], sol0) is None  # J3 from a J0 solution
+    assert multipliers_for(problem, np.eye(5)[0], dataclasses.replace(sol0, scenario_digest="other")) is None
+    assert multipliers_for(problem, np.eye(5)[0], sol0) is not None
 
 
 def test_warm_started_objective_improves_on_the_feasible_guess(tip_pinch):

@@ -5,6 +5,7 @@ ball. The OCP needs nothing but the two files (and the scenario)."""
 import numpy as np
 import pytest
 
+from dmocc.initial_guess import manipulation_arm_motion
 from dmocc.scenario import load
 
 CYLINDER = """
@@ -132,7 +133,7 @@ def test_an_unseen_gripper_builds_from_its_two_files(gripper_problem):
     q = p.model.director_q(p.closure["theta"])
     normals = [np.asarray(p._digit(q, c, p.closure["rho"][c])[1], float).ravel() for c in range(2)]
     assert normals[0] @ normals[1] < np.cos(np.radians(140.0)) + 1e-9
-    assert p._manipulation_arm_motion()[0] > 0  # the guess lifts the carriage
+    assert manipulation_arm_motion(p)[0] > 0  # the guess lifts the carriage
 
 
 def test_the_planar_grippers_redundant_contact_row_is_left_out(gripper_problem):

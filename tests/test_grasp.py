@@ -175,8 +175,8 @@ def test_a_solution_restarts_from_its_multipliers(tip_pinch, tmp_path):
     # (within 1e-5 relative; another local optimum differs by percents)
     assert again.success and again.iterations <= 10 and "(from its multipliers)" in again.status
     weights = sol0.multipliers["smoothing"]  # the two smoothing terms' weights (torques, contact forces)
-    rate = [float(weights @ np.ravel(problem.smoothing_function(problem.program.pack(s.variables),
-                                                               problem.program.parameter_values())))
+    rate = [float(weights @ problem.smoothing_function(problem.program.pack(s.variables),
+                                                       problem.program.parameter_values()).full().ravel())
             for s in (sol0, again)]
     assert rate[1] == pytest.approx(rate[0], rel=1e-5)
     # measured (damped, 30 + 30 nodes): the object within 2.6e-5 m, the torques within 7.3e-5 N m

@@ -21,6 +21,9 @@ derivatives
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -254,6 +257,88 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
           f"{report['solves_under_5_s']} of {len(medians)} solves under 5 s; "
           f"solve times sum to {report['sum_of_solve_times_s']:.1f} s")
     _write_report(out_dir, "grasp", report)
+    return report
+
+
+def baseline_commit(revision: str) -> tuple[Path, str]:
+    """The repository this code runs from and the commit ``revision`` names in it (a tag, a
+    branch, a hash); a clear error where either is missing."""
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        top = subprocess.run(["git", "-C", str(repo), "rev-parse", "--show-toplevel"], capture_output=True,
+                             text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        raise ValueError(f"--baseline needs a git checkout of dmocc: {repo} is not one") from None
+    found = subprocess.run(["git", "-C", top, "rev-parse", "--verify", "--quiet", f"{revision}^{{commit}}"],
+                           capture_output=True, text=True)
+    if found.returncode != 0:
+        raise ValueError(f"--baseline {revision!r}: not a commit of the repository at {top}")
+    return Path(top), found.stdout.strip()
+
+
+def ratios(current: dict, baseline: dict) -> dict:
+    """Per scenario and objective of two ``bench grasp`` reports: this code's median solve time
+    over the baseline's, and both iteration counts (``None`` where the baseline lacks it)."""
+    out = {}
+    for name, entry in current["scenarios"].items():
+        base = baseline.get("scenarios", {}).get(name, {}).get("ipopt", {})
+        out[name] = {}
+        for objective, e in entry["ipopt"].items():
+            b = base.get(objective)
+            out[name][objective] = {
+                "time_ratio": e["median_s"] / b["median_s"] if b and b["median_s"] > 0 else None,
+                "iterations": e["iterations"], "baseline_iterations": b["iterations"] if b else None}
+    return out
+
+
+def grasp_against(revision: str, scenarios=None, repeats: int = 1, out_dir: str | Path | None = None) -> dict:
+    """``bench grasp`` on this code and on the code of git ``revision`` (a previous release), in
+    one run on this machine: per scenario the baseline's solves (a ``git worktree`` of the
+    revision, in a subprocess) and then this code's, in turn, so that both meet the same load;
+    the ratio of the median solve times (this / baseline) and both iteration counts per
+    objective. ``--compile`` applies to both (``DMOCC_COMPILE`` is inherited)."""
+    import tempfile
+
+    from dmocc.scenario import available
+
+    repo, commit = baseline_commit(revision)
+    scenarios = scenarios or available()
+    report: dict = {"baseline": {"revision": revision, "commit": commit}, "scenarios": {}, "baseline_scenarios": {},
+                    "ratios": {}}
+    with tempfile.TemporaryDirectory(prefix="dmocc-baseline-") as tmp:
+        code = Path(tmp) / "code"
+        subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(code), commit], check=True,
+                       capture_output=True)
+        try:
+            for name in scenarios:
+                print(f"  [baseline {revision} = {commit[:10]}] {name}", flush=True)
+                figures = Path(tmp) / f"baseline_{name}"
+                env = {**os.environ, "PYTHONPATH": str(code)}
+                cmd = [sys.executable, "-m", "dmocc", "bench", "grasp", "--scenario", name, "--no-sqp",
+                       "--repeats", str(repeats), "--out", str(figures)]
+                with subprocess.Popen(cmd, cwd=code, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      text=True) as proc:
+                    for line in proc.stdout:
+                        print(f"  [baseline] {line.rstrip()}", flush=True)
+                if proc.returncode != 0:
+                    raise RuntimeError(f"the baseline's bench grasp of {name} at {revision} exited {proc.returncode}")
+                baseline = json.loads((figures / "grasp_benchmark.json").read_text())
+                print(f"  [this code] {name}", flush=True)
+                current = grasp([name], repeats=repeats, sqp=False)
+                report["scenarios"][name] = current["scenarios"][name]
+                report["baseline_scenarios"][name] = baseline["scenarios"].get(name)
+                report["ratios"].update(ratios(current, baseline))
+                for objective, r in report["ratios"][name].items():
+                    ratio = "n/a" if r["time_ratio"] is None else f"{r['time_ratio']:.2f}"
+                    print(f"  {name:16s} {objective} this / baseline solve time {ratio}  iterations "
+                          f"{r['iterations']} / {r['baseline_iterations']}", flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(code)], capture_output=True)
+    times = [r["time_ratio"] for entry in report["ratios"].values() for r in entry.values() if r["time_ratio"]]
+    if times:
+        report["median_time_ratio"] = float(np.median(times))
+        print(f"  median over the solves: this / baseline = {report['median_time_ratio']:.2f}")
+    _write_report(out_dir, "grasp_baseline", report)
     return report
 
 

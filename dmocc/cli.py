@@ -419,6 +419,13 @@ def _bench(args: argparse.Namespace) -> int:
     elif args.which == "study":
         bench.study((args.scenario or ["tip_pinch_hard"])[0], draws=args.draws, objectives=tuple(args.objective or ["J0"]),
                     workers=args.workers, out_dir=args.out)
+    elif args.baseline:
+        try:
+            bench.baseline_commit(args.baseline)
+        except ValueError as err:
+            print(f"dmocc: {err}", file=sys.stderr)
+            return 2
+        bench.grasp_against(args.baseline, args.scenario or None, repeats=args.repeats, out_dir=args.out)
     else:
         bench.grasp(args.scenario or None, repeats=args.repeats, sqp=not args.no_sqp, out_dir=args.out)
     return 0
@@ -545,8 +552,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "each level's objective, durations and audit verdict, and the changes between "
                                    "levels (objective and durations in %, joints RMS and largest in deg, torques "
                                    "over their range); exits 1 unless the last refinement changes the objective "
-                                   "and durations by < 5 % and the joints by < 2 deg RMS (issue 22). The finest "
-                                   "level (4N = 120 + 120 nodes at the default grid) takes 2-5 minutes.")
+                                   "and durations by < 5 % and the joints by < 2 deg RMS (issue 22). Where a finer level "
+                                   "finds a lower optimum, the coarser levels are solved again from it (the report's "
+                                   "start column says so). The finest level (4N = 120 + 120 nodes at the default "
+                                   "grid) took 1-6 minutes in seven of the eight bundled runs on a 2-core machine, "
+                                   "the lateral pinch's J2 over 20 minutes.")
     p.add_argument("scenario", help="scenario name or .toml file")
     p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
     p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")
@@ -641,7 +651,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "integrator: DEL vs RK4 energy error and steps per second on the two-finger hand, and "
                                    "momentum conservation on the free-floating full hand (figures with --out); "
                                    "grasp: solve time per scenario and objective, and IPOPT against two SQP "
-                                   "iterations on J0 (time per iteration; the SQP does not converge on the OCP); "
+                                   "iterations on J0 (time per iteration; the SQP does not converge on the OCP), and with "
+                                   "--baseline REV the same solves on an earlier revision's code in the same run, as "
+                                   "ratios; "
                                    "thumb: the five thumb models of table 2.2, both RoMs, 13^5 points each, and the "
                                    "volume change due to thinning the clouds; runner: speed-up of 2 workers over 1 "
                                    "on a 10-task study, and the per-task overhead of the Dask path; synergies: one "
@@ -659,6 +671,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                         "(default tip_pinch_hard)")
     p.add_argument("--repeats", type=int, default=1, help="grasp: solves per objective for the median")
     p.add_argument("--no-sqp", action="store_true", help="grasp: skip the SQP (ProxQP) comparison")
+    p.add_argument("--baseline", metavar="REV",
+                   help="grasp: also run the benchmark on the code of git revision REV (a previous release: a tag, "
+                        "branch or commit of this checkout, in a temporary worktree), scenario by scenario in turn "
+                        "with this code's, and print this code's solve times over the baseline's and both "
+                        "iteration counts (no SQP comparison)")
     p.add_argument("--draws", type=int, default=8, help="study: random draws (cases)")
     p.add_argument("--objective", action="append", choices=THESIS,
                    help="study: objectives per case (repeatable; default J0)")

@@ -198,6 +198,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
     """Solve time per scenario and objective (IPOPT; J1-J4 warm-started from J0), median over
     ``repeats``, and the IPOPT/SQP ratio of the time per iteration on each scenario's J0 problem. With
     ``dmocc --compile bench grasp`` the kernels (constraints and derivatives) are compiled (and cached) first."""
+    from dmocc.audit import audit
     from dmocc.compiled import compiler
     from dmocc.objectives import THESIS
     from dmocc.scenario import available, load
@@ -222,12 +223,14 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
             if objective == "J0":
                 base = sol
             split = _time_split(sol)
+            checked = audit(sol, problem.model)  # a speed-up counts only on a physically valid solution
             entry["ipopt"][objective] = {"median_s": float(np.median(times)), "iterations": sol.iterations,
-                                         "success": sol.success, **split}
+                                         "success": sol.success, "audit": checked.verdict(), **split}
             per_it = 1e3 * np.median(times) / max(sol.iterations, 1)
             print(f"  {name:16s} {objective} ipopt {np.median(times):7.2f} s  {sol.iterations:5d} it  "
                   f"{per_it:5.1f} ms/it (evaluations {split['evaluations_ms_per_it']:5.1f}, linear algebra and "
-                  f"IPOPT {split['rest_ms_per_it']:5.1f})  {'ok' if sol.success else 'FAILED'}", flush=True)
+                  f"IPOPT {split['rest_ms_per_it']:5.1f})  {'ok' if sol.success else 'FAILED'}, audit "
+                  f"{checked.verdict()}", flush=True)
         entry["solver_build_s"] = sum(problem.solver_build_time.values())
         print(f"  {name:16s} problem built in {build:.1f} s, solver (derivatives) in {entry['solver_build_s']:.1f} s",
               flush=True)
@@ -287,7 +290,8 @@ def ratios(current: dict, baseline: dict) -> dict:
             b = base.get(objective)
             out[name][objective] = {
                 "time_ratio": e["median_s"] / b["median_s"] if b and b["median_s"] > 0 else None,
-                "iterations": e["iterations"], "baseline_iterations": b["iterations"] if b else None}
+                "iterations": e["iterations"], "baseline_iterations": b["iterations"] if b else None,
+                "audit": e.get("audit"), "baseline_audit": b.get("audit") if b else None}
     return out
 
 
@@ -331,7 +335,8 @@ def grasp_against(revision: str, scenarios=None, repeats: int = 1, out_dir: str 
                 for objective, r in report["ratios"][name].items():
                     ratio = "n/a" if r["time_ratio"] is None else f"{r['time_ratio']:.2f}"
                     print(f"  {name:16s} {objective} this / baseline solve time {ratio}  iterations "
-                          f"{r['iterations']} / {r['baseline_iterations']}", flush=True)
+                          f"{r['iterations']} / {r['baseline_iterations']}  audit {r['audit']} / "
+                          f"{r['baseline_audit'] or 'not reported'}", flush=True)
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(code)], capture_output=True)
     times = [r["time_ratio"] for entry in report["ratios"].values() for r in entry.values() if r["time_ratio"]]

@@ -65,10 +65,10 @@ from scipy.linalg import qr
 from dmocc import objectives
 from dmocc.closure_quality import quality_at_closure
 from dmocc.initial_guess import kinematic_guess
-from dmocc.solve_strategy import solve
 from dmocc.lagrangian import damping_velocity, internal_constraints, object_mechanics, rigid_body_null_space
 from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
+from dmocc.solve_strategy import solve
 from hand_models import load_hand
 from hand_models.contact_geometry import (BOX_COVER_BULGE, BOX_COVER_BULGE_AWAY, clearance_spheres, contact_surface,
                                           digit_point, sphere_centre)

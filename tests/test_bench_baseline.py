@@ -20,9 +20,11 @@ def test_the_head_commit_is_a_baseline():
 
 
 def test_ratios_are_this_codes_median_over_the_baselines():
-    current = {"scenarios": {"tip": {"ipopt": {"J0": {"median_s": 3.0, "iterations": 100},
-                                              "J2": {"median_s": 1.0, "iterations": 40}}}}}
+    current = {"scenarios": {"tip": {"ipopt": {"J0": {"median_s": 3.0, "iterations": 100, "audit": "passes"},
+                                              "J2": {"median_s": 1.0, "iterations": 40, "audit": "passes"}}}}}
     baseline = {"scenarios": {"tip": {"ipopt": {"J0": {"median_s": 6.0, "iterations": 228}}}}}
     r = bench.ratios(current, baseline)
-    assert r["tip"]["J0"] == {"time_ratio": pytest.approx(0.5), "iterations": 100, "baseline_iterations": 228}
-    assert r["tip"]["J2"] == {"time_ratio": None, "iterations": 40, "baseline_iterations": None}
+    assert r["tip"]["J0"] == {"time_ratio": pytest.approx(0.5), "iterations": 100, "baseline_iterations": 228,
+                              "audit": "passes", "baseline_audit": None}
+    assert r["tip"]["J2"] == {"time_ratio": None, "iterations": 40, "baseline_iterations": None,
+                              "audit": "passes", "baseline_audit": None}

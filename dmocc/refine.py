@@ -161,12 +161,18 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
     """Solve ``objective`` at ``levels`` grids (N, 2N, 4N, ...): the solutions and the
     changes between consecutive levels (see the module docstring). With ``out``, each
     level's solution is saved in ``out/level_<L>`` and the report in ``refine.md`` and
-    ``refine.json``."""
+    ``refine.json``; run again on the same ``out``, it takes the levels saved there (of the
+    same scenario and objective) as they are and solves only the rest."""
     solutions, problems, t0 = [], [], time.perf_counter()
     for level in range(levels):
         sc = refined(scenario, 2**level)
         log(f"[level {level}] N_k = {sc.nodes_reaching}, N_m = {sc.nodes_manipulation}: building ...")
         problem = sc.problem()
+        saved = _saved_level(out, level, problem, objective, log)
+        if saved is not None:  # an interrupted run resumed: the level as it was solved
+            problems.append(problem)
+            solutions.append(saved)
+            continue
         if level == 0:
             start = problem.solve("J0")
             log(f"[level 0] J0: {start.status}, {start.iterations} iterations ({time.perf_counter() - t0:.0f} s)")
@@ -203,6 +209,30 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
     if out is not None:
         write_report(scenario, objective, solutions, changes, Path(out))
     return solutions, changes
+
+
+def _saved_level(out, level: int, problem, objective: str, log):
+    """The solution a previous run saved in ``out/level_<level>``, if it is a successful
+    solution of ``objective`` for this level's problem (same scenario digest), audited again;
+    else None."""
+    from dmocc.audit import audit
+    from dmocc.solution import GraspSolution, SolutionFileError
+
+    path = Path(out) / f"level_{level}" if out is not None else None
+    if path is None or not (path / "metadata.json").is_file():
+        return None
+    try:
+        sol = GraspSolution.load(path)
+    except SolutionFileError as err:
+        log(f"[level {level}] {err}: solving it again")
+        return None
+    if sol.scenario_digest != problem.scenario.digest or sol.objective != objective or not sol.success:
+        log(f"[level {level}] {path} holds another problem's or a failed solution: solving it again")
+        return None
+    sol.audit = audit(sol, problem.model)
+    log(f"[level {level}] {objective} from {path} (a previous run): {sol.iterations} iterations; "
+        f"audit {sol.audit.verdict()}")
+    return sol
 
 
 def _solve_level(problem, objective: str, guess, weights, origin: str):

@@ -130,3 +130,26 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
     assert [s.info["refine_start"] for s in solutions] == ["J0's solution", "level 2, restricted",
                                                            "level 1, interpolated"]
     assert not changes[0].converged() and changes[1].converged()  # 0 -> 1 still differs by 19 %
+
+
+def test_a_resumed_refinement_takes_a_saved_level_only_if_it_is_that_levels_solution(tip_pinch_j0, fine_tip_pinch,
+                                                                                     tmp_path):
+    """``refine`` run again on its ``out`` folder: a saved successful solution of the level's
+    problem and objective is taken as it is (and audited again); another objective, another
+    grid's problem or a cut file is solved again, and the log says why."""
+    from dmocc.refine import _saved_level
+
+    problem, sol = tip_pinch_j0
+    sol.save(tmp_path / "level_0")
+    lines = []
+    again = _saved_level(tmp_path, 0, problem, "J0", lines.append)
+    assert again is not None and again.audit.passed
+    np.testing.assert_array_equal(again.variables["theta"], sol.variables["theta"])
+    assert _saved_level(tmp_path, 0, problem, "J2", lines.append) is None
+    assert _saved_level(tmp_path, 1, problem, "J0", lines.append) is None  # nothing saved there
+    sol.save(tmp_path / "level_1")  # the coarse solution where the finer grid's belongs
+    assert _saved_level(tmp_path, 1, fine_tip_pinch, "J0", lines.append) is None
+    (tmp_path / "level_0" / "arrays.npz").write_bytes(b"cut short")
+    assert _saved_level(tmp_path, 0, problem, "J0", lines.append) is None
+    assert ["holds another problem's or a failed solution" in line for line in lines[1:3]] == [True, True]
+    assert "unreadable" in lines[3]

@@ -7,6 +7,8 @@ Discrete mechanics (thesis 4.3)
 Optimal control (thesis 4.4-5)
     MathematicalProgram            -- variables, grouped constraints, costs, solve -> result
     GraspProblem, GraspSolution    -- the hybrid grasping OCP and its saved solution
+    objectives.register            -- J0-J4 and user objectives, one registry
+    refine.refine                  -- the same grasp at N, 2N, 4N nodes per phase
     scenarios.load, run_study      -- bundled scenarios; J0..J4 studies with tables and figures
 Seeing results
     view, export_html              -- meshcat viewer on loopback; self-contained HTML animation
@@ -23,6 +25,7 @@ from dmocc.lagrangian import hand_mechanics, object_mechanics
 from dmocc.simulate import StepConvergenceError, Trajectory, simulate
 from dmocc.program import MathematicalProgram
 from dmocc import scenario as scenarios
+from dmocc import objectives
 from dmocc.grasp import GraspProblem
 from dmocc.solution import GraspSolution
 from dmocc.study import run_study
@@ -31,5 +34,6 @@ from dmocc.viewer import export_html, view
 __all__ = [
     "hand_mechanics", "object_mechanics", "Contact", "make_contact", "contact_constraints",
     "simulate", "Trajectory", "StepConvergenceError", "check_hand",
-    "MathematicalProgram", "GraspProblem", "GraspSolution", "scenarios", "run_study", "view", "export_html",
+    "MathematicalProgram", "GraspProblem", "GraspSolution", "objectives", "scenarios", "run_study", "view",
+    "export_html",
 ]

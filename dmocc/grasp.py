@@ -29,7 +29,7 @@ Beyond the thesis, so that a solution is a motion a hand could make (``dmocc.aud
 checks each from outside the OCP): the joints are damped (the hand description's passive
 joint damping, a discrete force in the DEL rows); the hand is at rest at its start, closure,
 lift-off and end, reaching and leaving each within ``j^2 ramp_step`` in the j-th step from it
-(``_event_ramps``); every joint and the object turn by at most
+(``dmocc.task_terms.event_ramps``); every joint and the object turn by at most
 ``max_step_rotation`` per step and change that by at most ``max_step_acceleration`` from
 one step to the next, and that change by at most ``max_step_jerk`` (from rest and into rest); the contacts close at zero force and the
 object's support holds it for ``support_steps`` while the forces build up; from the closure
@@ -69,6 +69,7 @@ from dmocc.lagrangian import damping_velocity, internal_constraints, object_mech
 from dmocc.program import MathematicalProgram
 from dmocc.scenario import Scenario, object_from_spec, orientation_from_spec
 from dmocc.solve_strategy import solve
+from dmocc.task_terms import event_ramps, final_object_bounds, task_constraints, turn_target
 from hand_models import load_hand
 from hand_models.contact_geometry import (BOX_COVER_BULGE, BOX_COVER_BULGE_AWAY, clearance_spheres, contact_surface,
                                           digit_point, sphere_centre)
@@ -801,7 +802,7 @@ class GraspProblem:
         # from node 1: node 0 is the prescribed start posture (coupled by _start_posture), and a
         # row on fixed variables only is a zero row of the Jacobian IPOPT sees, which makes its
         # KKT matrices singular (tip_pinch_soft J0: the smallest singular value, 1.6e-13)
-        self._event_ramps(prog, theta, qo)
+        event_ramps(self, prog, theta, qo)
         # the digits land on the object: over the last landing_steps reaching steps each contact
         # point moves at most j * landing_step in the j-th step before closure (a deceleration of
         # at most landing_step per step^2 onto the object, instead of a stop within one step while
@@ -813,7 +814,7 @@ class GraspProblem:
             for pip, dip, ratio in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - ratio * theta[n, pip], group="finger coupling",
                                     label=f"node {n}")
-        self._task_constraints(prog, qo(N), par["turn"])
+        task_constraints(self, prog, qo(N), par["turn"])
 
         # --- resolved motion: at most max_step_rotation per time step, for every joint and the
         # object. In the midpoint rule on directors a step that turns a body by alpha carries
@@ -898,83 +899,12 @@ class GraspProblem:
         self.smoothing_function = ca.Function("smoothing", [x_all, p_all], [ca.vertcat(rate_tau, rate_lam)])
         self._pose_numbers()
 
-    def _event_ramps(self, prog, theta, qo) -> None:
-        """The hand at rest at its events, with a continuous acceleration: over the
-        ``ramp_steps`` steps after the start and after the lift-off, and before the closure and
-        before the end, every joint turns by at most ``j^2 ramp_step`` in the j-th step from the
-        event, and at the lift-off the object's centre moves by at most ``j^2 lift_off_step``:
-        the integrals over the steps of a speed bound that grows smoothly from the event
-        (``_ramp``), so that a grid ``ramp_substeps`` times finer (``dmocc.refine``) poses the
-        same bound. (Holding each step's bound over the finer grid's steps instead, a staircase
-        of speed bounds, made the finer grids decelerate at its steps: the lateral pinch's J2
-        rose by 10 % and 5 % from 30 to 60 to 120 nodes.)
-
-        A hand reaching to grasp slows down onto the object and starts a lift from rest; on the
-        grid the same bounds keep the velocity kinks out of the events: the damped digits that
-        arrived at 0.2-0.4 rad/s and stopped within the closure step, the forearm that stopped
-        there and started within one step at the lift-off, and the joints still moving at the
-        last step, were 0.13-0.21 of a torque range off the RNEA of a spline through the nodes
-        (palmar and lateral pinch, 30 + 30 nodes)."""
-        sc, k, N, S = self.scenario, self.nk, self.N, self.support
-        L = sc.ramp_steps
-        if L == 0:
-            return
-        ramp = np.radians(sc.ramp_step)
-        # (first step, direction): after the start, before the closure, after the lift-off, before the end
-        events = (("start", 0, 1), ("closure", k - 1, -1), ("lift-off", k + S, 1), ("end", N - 1, -1))
-        for name, first, direction in events:
-            for j in range(1, L + 1):
-                n = first + direction * (j - 1)
-                bound = _ramp(j, sc.ramp_substeps) * ramp
-                prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -bound, bound, group=f"rest at the {name}",
-                                    label=f"step {n}")
-        for j in range(1, L + 1):
-            n = k + S + j - 1
-            prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (_ramp(j, sc.ramp_substeps) * sc.lift_off_step) ** 2,
-                                group="lift-off", label=f"step {n}")
-
     def _potential_gradient(self) -> np.ndarray:
         """Gradient of the gravity potential in director coordinates (constant)."""
         grad = np.zeros(self.model.nq)
         for b in self.model.bodies:
             grad[12 * b.index:12 * b.index + 3] = -b.mass * self.model.gravity
         return grad
-
-    def _final_object_bounds(self):
-        """Bounds on the final object configuration (position rows 0-2) from the task."""
-        task = self.scenario.task
-        start = self.q_obj_start[:3]
-        lo, hi = [-3.0] * 3, [3.0] * 3
-        if "lift" in task:
-            lo[2] = start[2] + float(task["lift"])
-        if "move" in task:
-            target = start + np.asarray(task["move"], float)
-            tol = float(task.get("move_tolerance", 0.005))
-            lo, hi = list(target - tol), list(target + tol)
-        return lo, hi
-
-    def _task_constraints(self, prog, qo_final, turn) -> None:
-        """Object manipulation constraints (eq. 4.42/4.45): a final turn of the object, its
-        director within the tolerance of the turned one (``turn``: that director and the
-        cosine of the tolerance, parameters: ``_turn_target``)."""
-        if "turn" in self.scenario.task:
-            k = int(self.scenario.task.get("turn_director", 1)) - 1
-            prog.add_constraint(ca.dot(qo_final[3 + 3 * k:6 + 3 * k], turn[0:3]) - turn[3],
-                                0.0, np.inf, group="object manipulation", label="final turn")
-
-    def _turn_target(self) -> np.ndarray:
-        """The task's turned director (``turn_director`` of the object's start orientation
-        turned by ``turn`` about ``turn_axis``) and the cosine of ``turn_tolerance``; zeros
-        without a turn."""
-        task = self.scenario.task
-        if "turn" not in task:
-            return np.zeros(4)
-        from hand_models.rotations import rotation_about
-
-        axis = np.asarray(task["turn_axis"], float)
-        target = rotation_about(axis / np.linalg.norm(axis), np.radians(task["turn"])) @ self.obj_rotation
-        k = int(task.get("turn_director", 1)) - 1
-        return np.append(target[:, k], np.cos(np.radians(task.get("turn_tolerance", 5))))
 
     # ------------------------------------------------------------------ the numbers a study varies
     def _numbers(self) -> dict[str, np.ndarray]:
@@ -986,7 +916,7 @@ class GraspProblem:
         sc = self.scenario
         return {"friction": np.array([sc.friction]), "torsional friction": np.array([sc.torsional_friction]),
                 "object mass": np.array([self.obj.mass]), "torque scale": np.asarray(self.torque_scale, float),
-                "turn": self._turn_target()}
+                "turn": turn_target(self)}
 
     def _pose_numbers(self) -> None:
         """Set the parameters ``numbers`` and the bounds that follow the scenario's numbers:
@@ -1000,7 +930,7 @@ class GraspProblem:
         prog.set_bounds(self.vars["T"], sc.duration_bounds[0], sc.duration_bounds[1])
         prog.set_initial_guess(self.vars["T"], sc.duration_initial)
         qo_lo, qo_hi = np.full((nm, 12), -3.0), np.full((nm, 12), 3.0)
-        lo_final, hi_final = self._final_object_bounds()
+        lo_final, hi_final = final_object_bounds(self)
         if np.any(np.asarray(lo_final) > np.asarray(hi_final)) or np.any(np.abs(lo_final) > 3.0):
             raise ValueError(f"scenario {sc.name}: the [task] asks for a final object position outside +-3 m")
         qo_lo[-1, :3], qo_hi[-1, :3] = lo_final, hi_final
@@ -1105,18 +1035,6 @@ def _elastic_slack(prog, n: int, label: str):
 def _per_contact_sumsqr(v, nc: int):
     """``|v_c|^2`` of each contact's 3-vector in ``v`` (3 nc rows)."""
     return ca.vertcat(*[ca.sumsqr(v[3 * c:3 * c + 3]) for c in range(nc)])
-
-
-def _ramp(j: int, substeps: int) -> float:
-    """The bound of the j-th step from an event, in ramp steps: the integral over the step of
-    the speed bound ``t^2 + t + 1/6`` (``t`` in default steps, ``substeps`` steps per default
-    step), ``F(j / m) - F((j - 1) / m)`` with ``F(t) = t (t + 1) (2 t + 1) / 6``. On the default
-    grid that is ``j^2`` exactly (``F(j)`` is the sum of the first ``j`` squares); on a finer
-    one (``dmocc.refine``) the same bound on speed."""
-    def F(t: float) -> float:
-        return t * (t + 1.0) * (2.0 * t + 1.0) / 6.0
-
-    return F(j / substeps) - F((j - 1) / substeps)
 
 
 def _step_change(a, b, c):

@@ -8,7 +8,7 @@ rescaled so that every level poses the same continuous problem, for ``f = 2^leve
 rotation per step (a velocity bound) by ``1 / f``, its change (an acceleration bound) by
 ``1 / f^2``, the jerk bound by ``1 / f^3``, the landing bound (a deceleration) by ``1 / f^2``
 over ``f`` times the steps, the event ramps over ``f`` times the steps of the same smooth
-speed bound (``ramp_substeps``; ``dmocc.grasp._ramp``), the support steps by ``f``, and the smoothing's weights per step
+speed bound (``ramp_substeps``; ``dmocc.task_terms.ramp``), the support steps by ``f``, and the smoothing's weights per step
 (its curvature part by ``f^2``, its start part by ``1 / f``). Every level minimises the weighted sum
 level 0 minimised: its objective and smoothing terms keep level 0's scaling (otherwise scaled
 by their values at each level's start, they weighed the smoothing against J2 up to twice as

@@ -60,7 +60,7 @@ LANDING_STEPS = 4
 # and moves the object by at most j^2 LIFT_OFF_STEP m at the lift-off (0.8 mm, 5 cm/s, in the
 # fourth); assumed, the smallest that removed the velocity kinks at the events (RNEA max
 # 0.13-0.21 of a torque range there without them). The j^2 are the integrals over the steps of
-# a speed bound that grows smoothly from the event (``dmocc.grasp._ramp``); ``ramp_substeps``
+# a speed bound that grows smoothly from the event (``dmocc.task_terms.ramp``); ``ramp_substeps``
 # (default 1) integrates it over that many steps per default step (``dmocc refine``). Measured
 # against it (2026-12-19): with a speed bound growing as t^2 from rest (each step 1/3, 7/3, 19/3,
 # 37/3 times ramp_step) the start's torque was 0.100-0.109 of a thumb or wrist torque range off

@@ -54,7 +54,7 @@ SUPPORT_STEPS = 9
 # closure node). 0.22 mm at the default 16.7 ms steps: 1.3 cm/s onto the object (assumed)
 LANDING_STEP = 0.5e-3 * (2.0 / 3.0) ** 2
 LANDING_STEPS = 4
-# The hand at rest at its events (``dmocc.grasp.GraspProblem._event_ramps``): over RAMP_STEPS
+# The hand at rest at its events (``dmocc.task_terms.event_ramps``): over RAMP_STEPS
 # steps after the start and the lift-off and before the closure and the end, the j-th step from
 # the event turns every joint by at most j^2 RAMP_STEP deg (0.32 deg, 0.33 rad/s, in the fourth)
 # and moves the object by at most j^2 LIFT_OFF_STEP m at the lift-off (0.8 mm, 5 cm/s, in the

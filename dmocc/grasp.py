@@ -981,7 +981,11 @@ class GraspProblem:
         its multipliers first (``_FROM_OPTIMUM``, at most 150 iterations). ``options`` go on
         top of these; a ``max_iter`` among them means a single attempt (the restart, if there
         is one). ``verbose`` prints IPOPT's log, ``progress`` a live status line per attempt on
-        stderr (:meth:`MathematicalProgram.solve`)."""
+        stderr (:meth:`MathematicalProgram.solve`).
+
+        A solve sets the program's parameters ``weights`` and ``smoothing`` to this objective's
+        scaled weights; they stay set until the next solve (the solution records them in
+        ``multipliers``)."""
         return solve(self, objective, initial_guess, solver, options, verbose, progress, scaling)
 
     def evaluate_objectives(self, x: np.ndarray) -> dict[str, float]:

@@ -557,7 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "start column says so); run again on the same --out, it resumes from the levels saved "
                                    "there. The finest level (4N = 120 + 120 nodes at the default grid) took under 6 "
                                    "minutes in six of the eight bundled runs on a 2-core machine, the lateral pinch's "
-                                   "J2 21 minutes, and the soft tip pinch's J3 had not finished after 75 minutes.")
+                                   "J2 21 minutes, and the soft tip pinch's J3 had not finished after 100 minutes.")
     p.add_argument("scenario", help="scenario name or .toml file")
     p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
     p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")

@@ -101,10 +101,9 @@ def interpolate(solution, problem) -> dict[str, np.ndarray]:
     rotation spline (scipy's ``RotationSpline``), the contact points unchanged.
 
     Cubic, not linear: on twice the nodes a linear interpolant puts all of a coarse step's
-    change of velocity at the coarse node, twice what the finer grid's acceleration bound
-    (a quarter of the coarse one per step) allows, and leaves the DEL residual of the
-    inertial terms at the coarse nodes; the lateral pinch's J2 then wandered from the
-    interpolated start at 120 + 120 nodes for over 45 minutes."""
+    change of velocity at the coarse node, which leaves the DEL rows' inertial terms off
+    there (the lateral pinch's J2 start at 120 + 120 nodes: 0.36 against 0.010 with the
+    splines); from the linear start that solve wandered for over 45 minutes."""
     v = solution.variables
     T = np.asarray(v["T"], float)
     nk_c, nm_c = int(solution.info["N_k"]), int(solution.info["N_m"])
@@ -194,7 +193,7 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
         if not finer.success or compare(here, finer).converged() or _per_node(finer, objective) >= _per_node(here, objective):
             continue
         log(f"[level {level}] level {level + 1} found a lower {objective} ({_per_node(finer, objective):.5g} against "
-            f"{_per_node(here, objective):.5g}{' per node' if objective == 'J3' else ''}): solving again from it ...")
+            f"{_per_node(here, objective):.5g}{' per node' if objectives.get(objective).per_node else ''}): solving again from it ...")
         again = _solve_level(problems[level], objective, interpolate(finer, problems[level]), weights,
                              f"level {level + 1}, restricted")
         lower = again.success and _per_node(again, objective) < _per_node(here, objective)

@@ -7,7 +7,8 @@ outside the OCP's code:
 =======================  ==================================================================
 check                    what it measures (limit in :data:`LIMITS`)
 =======================  ==================================================================
-joint step               the largest joint angle change in one time step (rad)
+joint step               the largest joint angle change in one time step (rad; the rotations:
+                         a mount's translations have no aliasing mode)
 object step              the largest object rotation in one time step (rad, scipy's SO(3))
 inverse dynamics median  Pinocchio's RNEA on a cubic spline through the nodes (clamped: rest
 inverse dynamics max     to rest), at the nodes and the interval midpoints, plus the joint
@@ -20,7 +21,8 @@ replay                   the reaching phase replayed open loop from rest: Pinocc
                          with scipy's DOP853 (rtol 1e-10), the torques as the discretisation
                          applies them less the joint damping ``D theta_dot`` (the damping the
                          solution file records); the largest joint error at the closure node (rad;
-                         25 % and 50 % of the phase are reported too)
+                         25 % and 50 % of the phase are reported too); ``replay translation``:
+                         the same for prismatic joints (a mount's, m)
 torque oscillation       the grid-scale part of the torques: the largest
                          ``|tau_n - (tau_n-1 + tau_n+1)/2|`` within each phase over the joint's range
 object translation       the object's Newton equation by finite differences of its centre,
@@ -56,6 +58,7 @@ LIMITS = {
     "inverse dynamics median": 0.02,
     "inverse dynamics max": 0.10,
     "replay": np.radians(3.0),
+    "replay translation": 3e-3,  # m: a mount's; 3 deg of a wrist rotation move the fingertips 5 mm
     "torque oscillation": 0.10,
     "object translation": 1e-3,
     "object rotation": 1e-3,
@@ -70,9 +73,10 @@ LIMITS = {
 }
 # the motion's checks (issue 22) and the contacts' (issue 23, dmocc.contact_audit)
 DYNAMICS_CHECKS = ("joint step", "object step", "inverse dynamics median", "inverse dynamics max", "replay",
-                   "torque oscillation", "object translation", "object rotation")
+                   "replay translation", "torque oscillation", "object translation", "object rotation")
 CONTACT_CHECKS = tuple(name for name in LIMITS if name not in DYNAMICS_CHECKS)
-_UNITS = {"joint step": "deg", "object step": "deg", "replay": "deg", "soft contact axis": "deg",
+_UNITS = {"joint step": "deg", "object step": "deg", "replay": "deg", "replay translation": "mm",
+          "soft contact axis": "deg",
           "penetration": "mm", "contact patch penetration": "mm", "edge margin": "mm"}
 _SCALE = {"deg": np.degrees, "mm": lambda v: 1e3 * v}
 _TORQUE_FLOOR = 0.01  # fraction of the torque bound below which a joint's torque range is not resolved
@@ -198,7 +202,7 @@ def _hand_and_bounds(solution) -> tuple[str, np.ndarray]:
     from hand_models.description import load_description
 
     hand = info.get("hand", _hand_source(sc))
-    return hand, joint_torque_bounds(sc, load_description(load_hand(hand)), info["joint_names"])
+    return hand, joint_torque_bounds(sc, load_description(load_hand(hand, mounted=True)), info["joint_names"])
 
 
 def _motion(solution, model=None) -> _Motion:
@@ -206,7 +210,7 @@ def _motion(solution, model=None) -> _Motion:
 
     info, v, d = solution.info, solution.variables, solution.derived
     source, bound = _hand_and_bounds(solution)
-    model = model if model is not None else load_hand(source)
+    model = model if model is not None else load_hand(source, mounted=True)
     nk = int(info["N_k"])
     inertia, size = _object_inertia(info["object"])
     rows = 3 if info["contact_model"] == "hard" else 4
@@ -443,7 +447,9 @@ def audit(solution, model=None) -> AuditReport:
     gravity = np.asarray(m.model.gravity, float)
     checks, details = [], {}
 
-    steps = np.abs(np.diff(m.theta, axis=0))
+    translation = np.array([m.model.pin_model.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic"))
+                            for j in range(1, m.model.pin_model.njoints)])
+    steps = np.where(translation, 0.0, np.abs(np.diff(m.theta, axis=0)))
     n, j = np.unravel_index(np.argmax(steps), steps.shape)
     checks.append(Check("joint step", float(steps[n, j]), LIMITS["joint step"], f"{names[j]}, step {n}"))
     obj_steps = np.array([Rotation.from_matrix(_rotation(a).T @ _rotation(b)).magnitude()
@@ -462,10 +468,15 @@ def audit(solution, model=None) -> AuditReport:
         if np.any(phase == k)}
 
     replay = replay_reaching(m)
-    end = replay[1.0]
+    end = np.where(translation, 0.0, replay[1.0])
     j = int(np.argmax(end))
     checks.append(Check("replay", float(end[j]), LIMITS["replay"], f"{names[j]} at the closure node"))
-    details["replay largest error (deg)"] = {f"{int(100 * f)} %": float(np.degrees(e.max())) for f, e in replay.items()}
+    details["replay largest error (deg)"] = {f"{int(100 * f)} %": float(np.degrees(e[~translation].max()))
+                                             for f, e in replay.items()}
+    moved = np.where(translation, replay[1.0], 0.0)
+    j = int(np.argmax(moved))
+    checks.append(Check("replay translation", float(moved[j]), LIMITS["replay translation"],
+                        f"{names[j]} at the closure node" if translation.any() else "no prismatic joints"))
 
     osc, where = torque_oscillation(m)
     checks.append(Check("torque oscillation", osc, LIMITS["torque oscillation"], where))

@@ -49,7 +49,7 @@ def contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndar
     """Per contact: its world point on the digit, the digit surface's outward normal there
     and the digit's axis d3. The normal is that of the contact link's collision primitive
     as Pinocchio places it (a cylinder's radial direction about its axis, a sphere's from its
-    centre), not the OCP's surface rows."""
+    centre, a box's face normal), not the OCP's surface rows."""
     import coal
 
     pm, geom = m.model.pin_model, m.model.pin_geometry
@@ -64,9 +64,14 @@ def contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndar
         i = next(i for i, go in enumerate(geom.geometryObjects) if pm.frames[go.parentFrame].name == m.links[c])
         placed = gdata.oMg[i]
         normal = point - placed.translation
-        if isinstance(geom.geometryObjects[i].geometry, (coal.Cylinder, coal.Capsule)):
+        shape = geom.geometryObjects[i].geometry
+        if isinstance(shape, (coal.Cylinder, coal.Capsule)):
             axis = placed.rotation[:, 2]
             normal = normal - (normal @ axis) * axis
+        elif isinstance(shape, coal.Box):  # the face the point is on: its largest relative coordinate
+            local = placed.rotation.T @ normal
+            k = int(np.argmax(np.abs(local) / np.asarray(shape.halfSide)))
+            normal = placed.rotation[:, k] * np.sign(local[k])
         out.append((point, normal / np.linalg.norm(normal), axes[:, 2]))
     return out
 

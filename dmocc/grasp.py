@@ -119,7 +119,7 @@ class GraspProblem:
         self.scenario = sc = scenario
         self.hand_source = _hand_source(sc)
         self.torques = "nodal"  # node values, linear in between (trapezoidal discrete forces)
-        self.model = model = load_hand(self.hand_source)
+        self.model = model = load_hand(self.hand_source, mounted=True)
         self.obj = object_from_spec(sc.object)
         self.nk, self.nm = sc.nodes_reaching, sc.nodes_manipulation
         self.N = self.nk + self.nm
@@ -128,7 +128,7 @@ class GraspProblem:
         self.rows = 3 if sc.contact_model == "hard" else 4
         self.n_lam = self.rows * self.nc
         try:  # each contact's surface on the digit: a link's collision cylinder or sphere
-            self.surfaces = [contact_surface(model, c.body) for c in sc.contacts]
+            self.surfaces = [contact_surface(model, c.body, c.digit_face) for c in sc.contacts]
         except (KeyError, ValueError) as err:
             raise ValueError(f"scenario {sc.source or sc.name}: {err.args[0]}") from None
         for c, surface in zip(sc.contacts, self.surfaces):
@@ -140,8 +140,12 @@ class GraspProblem:
                                  f"(its spin axis is the cylinder's d3), and {c.body!r} touches with a {surface.kind}")
         self.joint_names = [model.pin_model.names[j] for j in range(1, model.pin_model.njoints)
                             if model.pin_model.joints[j].nv == 1]
-        if len(self.joint_names) != model.nu or model.floating_base:
-            raise ValueError(f"scenario {sc.name}: the grasping OCP needs a fixed-base hand with one-DoF joints")
+        if len(self.joint_names) != model.nu:
+            raise ValueError(f"scenario {sc.name}: the grasping OCP needs a hand whose joints have one degree of "
+                             "freedom each (a free root is held by a mount, load_hand(mounted=True))")
+        if "approach" in sc.task and not model.floating_base:
+            raise ValueError(f"scenario {sc.source or sc.name}: [task] approach moves a free root, and {sc.hand!r} "
+                             "has a fixed base")
         # what the OCP knows of the hand beyond its URDF: joint roles, couplings, torque bounds
         self.description = load_description(model)
         roles = self.description.roles
@@ -154,7 +158,7 @@ class GraspProblem:
         self.lower = model.pin_model.lowerPositionLimit.copy()
         self.upper = model.pin_model.upperPositionLimit.copy()
         self.arm = np.array([roles[n] in ("base", "arm", "wrist") for n in self.joint_names])
-        self.forearm = np.array([roles[n] == "arm" for n in self.joint_names])
+        self.forearm = np.array([roles[n] in ("arm", "base") for n in self.joint_names])  # J2 leaves them out
         # the object's mechanics per unit mass (its mass matrix and weight are linear in the
         # mass, a parameter of the program: ``_numbers``)
         self.obj_mech = object_mechanics(object_from_spec({**sc.object, "mass": 1.0}), model.gravity)
@@ -292,15 +296,20 @@ class GraspProblem:
         enters between them either. From the closure on, a contact digit's surface touches
         the object at its contact point, so the rows of a contact body may then go
         ``_CONTACT_DEPTH`` below zero (the returned lower bounds; while the hand reaches,
-        ``_build`` raises theirs)."""
+        ``_build`` raises theirs), and those of a box face that touches (a palm) that much below
+        ``-BOX_COVER_BULGE``, the value where the object lies on the face."""
         contact_bodies = {self.model.body(c.body).index for c in self.scenario.contacts}
+        # a box surface that touches (a palm's face) has spheres reaching BOX_COVER_BULGE beyond it
+        box_bodies = {self.model.body(c.body).index for c, s in zip(self.scenario.contacts, self.surfaces)
+                      if s.kind == "box"}
         rows, lower = [], []
         for b, link in self._digit_links():
             qb = q[12 * b.index:12 * b.index + 12]
             bulge = BOX_COVER_BULGE if b.index in contact_bodies else BOX_COVER_BULGE_AWAY
+            touch = -bulge if b.index in box_bodies else 0.0  # the rows' value where the object touches
             for centre, radius in clearance_spheres(self.model, link, _CLEARANCE_DEPTH, bulge):
                 rows.append(self.obj.clearance(qo, sphere_centre(qb, centre)) - radius)
-                lower.append(-_CONTACT_DEPTH if b.index in contact_bodies else _CLEARANCE_DEPTH)
+                lower.append(touch - _CONTACT_DEPTH if b.index in contact_bodies else _CLEARANCE_DEPTH)
         return ca.vertcat(*rows), np.array(lower)
 
     def _digit_links(self) -> list:
@@ -420,7 +429,8 @@ class GraspProblem:
     def _contact_point_variables(self, prog):
         """The contact points on the digits ``rho`` (in the body's directors, on its contact
         surface: on a cylinder of radius r ``rho_x^2 + rho_y^2 = r^2``, on a sphere
-        ``|rho - c|^2 = r^2``, the "digit surface" rows) and on the object.
+        ``|rho - c|^2 = r^2``, on a box face its plane, the "digit surface" rows) and on the
+        object. On a box face the area is also kept within the face.
 
         The scenario's area ``lower <= rho <= upper`` (eq. 3.32) is kept for the axial
         coordinate and for radial bounds inside the radius. A radial bound at +-r or beyond
@@ -435,9 +445,19 @@ class GraspProblem:
         lo_var, hi_var = lo.copy(), hi.copy()
         guess = np.zeros((self.nc, 3))
         for c, surface in enumerate(self.surfaces):
-            implied = surface.radius * (1.0 - 1e-9)
             middle = (lo[c] + hi[c]) / 2
             guess[c] = surface.point_towards(middle)
+            if surface.kind == "box":  # within the face; the plane row fixes the normal coefficient
+                normal = np.abs(np.asarray(surface.axis)) > 0.5
+                lo_var[c] = np.where(normal, -np.inf, np.maximum(lo[c], surface.lower))
+                hi_var[c] = np.where(normal, np.inf, np.minimum(hi[c], surface.upper))
+                if np.any(lo_var[c] > hi_var[c]):
+                    raise ValueError(f"scenario {self.scenario.source or self.scenario.name}: contacts[{c}]'s area "
+                                     f"[{lo[c]}, {hi[c]}] misses face {self.scenario.contacts[c].digit_face} of "
+                                     f"{self.scenario.contacts[c].body!r} ({surface.lower} to {surface.upper})")
+                guess[c] = surface.point_towards(np.clip(middle, surface.lower, surface.upper))
+                continue
+            implied = surface.radius * (1.0 - 1e-9)
             if surface.kind == "cylinder":
                 lo_var[c, :2] = np.where(lo[c, :2] <= -implied, -np.inf, lo[c, :2])
                 hi_var[c, :2] = np.where(hi[c, :2] >= implied, np.inf, hi[c, :2])
@@ -514,6 +534,11 @@ class GraspProblem:
         description's rest posture), the couplings (DIP = 2/3 PIP, eq. 4.44)."""
         rest = self.description.rest
         values = [theta[i] if self.arm[i] else rest[name] for i, name in enumerate(self.joint_names)]
+        if "approach" in self.scenario.task:  # a mount's translations (world axes): a reach to the grasp
+            first = self.model.joints[0].dofs.start
+            for axis, offset in enumerate(self.scenario.task["approach"]):
+                values[first + axis] = values[first + axis] + float(offset)
+
         for name, deg in self.scenario.start.items():
             values[self.joint_index(name)] = float(np.radians(deg))
         for pip, dip, ratio in self._coupled_pairs():
@@ -797,7 +822,9 @@ class GraspProblem:
             # every row clear by _CLEARANCE_DEPTH; the contact digits by 0 over the landing steps,
             # where their contact points come within landing_step of the object
             landing = n >= k - sc.landing_steps
-            lower = np.where(self.clearance_lower < 0, 0.0 if landing else _CLEARANCE_DEPTH, self.clearance_lower)
+            touch = self.clearance_lower + _CONTACT_DEPTH  # on the contact bodies' rows (lower < 0)
+            lower = np.where(self.clearance_lower < 0, touch if landing else touch + _CLEARANCE_DEPTH,
+                             self.clearance_lower)
             add_call(E["clearance"], lower, np.inf, args=(th(n), q_ini), group="digit clearance", label=f"node {n}")
         # from node 1: node 0 is the prescribed start posture (coupled by _start_posture), and a
         # row on fixed variables only is a zero row of the Jacobian IPOPT sees, which makes its

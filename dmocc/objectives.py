@@ -43,7 +43,7 @@ class Terms:
     object_start: ca.DM  # (12,) the object's director configuration before it moves
     normal_forces: list  # per manipulation node: the contacts' normal forces (N)
     arm: np.ndarray  # bool per joint: a base, arm or wrist joint of the hand description
-    forearm: np.ndarray  # bool per joint: an arm joint
+    forearm: np.ndarray  # bool per joint: the arm that holds the hand (an "arm" or "base" joint: a forearm, a mount)
     lower: np.ndarray  # joint limits (rad)
     upper: np.ndarray
 
@@ -119,7 +119,8 @@ def contact_centroid(t: Terms) -> ca.SX:
 
 @register("J2", "rate of change of control torques, eq. 4.48 (N^2 m^2 s^-1)")
 def torque_rate(t: Terms) -> ca.SX:
-    """The integral of |d tau / dt|^2 / 2 of the piecewise linear torques, the forearm's left out."""
+    """The integral of |d tau / dt|^2 / 2 of the piecewise linear torques, the forearm's (or the
+    mount's, whose forces and torques hold the whole hand) left out."""
     sel = np.where(~t.forearm)[0].tolist()
     j2 = 0
     for n in range(t.N):

@@ -228,7 +228,7 @@ def snapshot_figure(solution, out: Path, nodes: tuple[int, ...] | None = None) -
     plt = _plt()
     sol = solution
     info = sol.info
-    model = load_hand(info.get("hand") or load(sol.scenario).hand)
+    model = load_hand(info.get("hand") or load(sol.scenario).hand, mounted=True)
     obj = object_from_spec(info.get("object") or load(sol.scenario).object)
     nk, n = info["N_k"], len(sol.derived["t"])
     nodes = nodes or (0, nk, n - 1)

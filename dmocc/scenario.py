@@ -110,6 +110,7 @@ class ContactSpec:
     rho_upper: tuple[float, float, float]
     face: str | None = None
     role: str | None = None  # "thumb" or "finger" (eq. 4.39); None: "thumb" on the hand's thumb digit
+    digit_face: str | None = None  # the face of a box link that touches (a palm), in the box's frame
 
 
 @dataclass(frozen=True)
@@ -244,7 +245,7 @@ def with_values(scenario: Scenario, values: dict) -> Scenario:
 def _from_dict(raw: dict, source: str) -> Scenario:
     v = validate_scenario(raw, source)
     contacts = tuple(ContactSpec(c.body, tuple(c.rho_lower), tuple(c.rho_upper), c.face,
-                                 c.role)
+                                 c.role, c.digit_face)
                      for c in v.contacts)
 
     def given(key, default):

@@ -83,13 +83,15 @@ class ObjectSpec(_Table):
 
 class ContactSpecModel(_Table):
     """``[[contacts]]``: the digit body, its allowed area (director coefficients, eq. 3.32),
-    the object face and the digit's role (eq. 4.39)."""
+    the object face, the digit's role (eq. 4.39) and, on a link that touches with a box (a
+    palm), the box's face in its own frame."""
 
     body: Name
     rho_lower: Vector3
     rho_upper: Vector3
     face: str | None = None
     role: Literal["thumb", "finger"] | None = None
+    digit_face: Literal["+x", "-x", "+y", "-y", "+z", "-z"] | None = None  # a box link's face (the palm)
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -113,6 +115,7 @@ class TaskSpec(_Table):
     tangential_angle: Angle | None = None  # deg, eq. 4.40
     contact_height: Positive | None = None  # m, eq. 4.41
     arm_posture: dict[str, Finite] | None = None  # deg per joint at closure
+    approach: Vector3 | None = None  # m: a free root starts this far from its closure position (reach to grasp)
 
     @model_validator(mode="after")
     def _turn_needs_an_axis(self):

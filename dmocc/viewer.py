@@ -97,7 +97,7 @@ def motion_from_solution(solution) -> Motion:
     sol = solution if isinstance(solution, GraspSolution) else GraspSolution.load(solution)
     info = sol.info
     spec = info.get("object") or load(sol.scenario).object
-    model = load_hand(info.get("hand") or load(sol.scenario).hand)
+    model = load_hand(info.get("hand") or load(sol.scenario).hand, mounted=True)
     nk, nm = info["N_k"], info["N_m"]
     n = nk + nm + 1
     forces = np.zeros((n, info["n_c"], 3))

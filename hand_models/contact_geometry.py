@@ -11,6 +11,8 @@ surface of a link's collision primitive, in the same coefficients:
 - :class:`SphereSurface`: a fingertip sphere of radius ``r`` centred at ``c`` (a robot
   hand's tip link, fixed to the distal body): ``|rho - c|^2 = r^2``, normal
   ``D (rho - c) / r``.
+- :class:`BoxFaceSurface`: a face of a link's collision box (the palm), the plane
+  ``n . (rho - c) = a`` within the face, normal ``D n``.
 
 :func:`contact_surface` reads the surface of a link from the hand's collision geometry;
 :func:`clearance_spheres` covers every collision primitive of a link with spheres (in the
@@ -103,6 +105,58 @@ class SphereSurface:
         return np.asarray(self.centre) + self.radius * d / np.linalg.norm(d)
 
 
+@dataclass(frozen=True)
+class BoxFaceSurface:
+    """The face of a collision box whose outward normal is ``axis`` (director coefficients):
+    the plane ``axis . (rho - centre) = half_extent``, within ``lower <= rho <= upper`` (the
+    box's extent; the box is aligned with the body's directors)."""
+
+    centre: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    half_extent: float
+    lower: tuple[float, float, float]
+    upper: tuple[float, float, float]
+    kind = "box"
+
+    def surface_row(self, rho):
+        """``= 0`` on the face's plane."""
+        n, c = self.axis, self.centre
+        return sum(n[i] * (rho[i] - c[i]) for i in range(3) if n[i]) - self.half_extent
+
+    def normal(self, q_body, rho):
+        """The face's outward unit normal (world), the same at every point of it."""
+        n = self.axis
+        return n[0] * q_body[3:6] + n[1] * q_body[6:9] + n[2] * q_body[9:12]
+
+    def point_towards(self, target: np.ndarray) -> np.ndarray:
+        """The point of the face nearest the point ``target`` (director coefficients)."""
+        n, c = np.asarray(self.axis), np.asarray(self.centre)
+        t = np.asarray(target, float)
+        return np.clip(t - (n @ (t - c) - self.half_extent) * n, self.lower, self.upper)
+
+
+BOX_FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def _box_face(model, link: str, go, face: str | None) -> BoxFaceSurface:
+    """The face ``face`` (of :data:`BOX_FACES`, in the box's own frame, the URDF collision
+    origin's) of the collision box ``go`` of ``link``."""
+    if face not in BOX_FACES:
+        raise ValueError(f"hand {model.name!r}: link {link!r} touches with a box; the contact needs digit_face, "
+                         f"one of {', '.join(BOX_FACES)} (the face in the box's own frame), got {face!r}")
+    body = model.body(link)
+    rotation = body.principal_axes.T @ go.placement.rotation  # box axes in director coefficients
+    if np.max(np.abs(np.abs(rotation) - np.round(np.abs(rotation)))) > 1e-9:
+        raise ValueError(f"hand {model.name!r}: the collision box of {link!r} is not aligned with the body's "
+                         "principal axes of inertia, which a box contact surface needs")
+    centre = _in_directors(body, go.placement.translation)
+    k, sign = "xyz".index(face[1]), 1.0 if face[0] == "+" else -1.0
+    half = np.asarray(go.geometry.halfSide, float)
+    reach = np.abs(rotation) @ half  # the box's half extents along the directors
+    return BoxFaceSurface(tuple(float(v) for v in centre), tuple(float(v) for v in sign * rotation[:, k]),
+                          float(half[k]), tuple(float(v) for v in centre - reach), tuple(float(v) for v in centre + reach))
+
+
 def _link_geometries(model, link: str) -> list:
     """The collision geometry objects attached to URDF link ``link``."""
     frames = model.pin_model.frames
@@ -114,14 +168,19 @@ def _in_directors(body, translation: np.ndarray) -> np.ndarray:
     return body.principal_axes.T @ (np.asarray(translation, float) - body.com)
 
 
-def contact_surface(model, link: str) -> CylinderSurface | SphereSurface:
+def contact_surface(model, link: str, face: str | None = None) -> CylinderSurface | SphereSurface | BoxFaceSurface:
     """The surface with which link ``link`` touches objects: its one collision primitive, a
-    cylinder along the body's ``d3`` through its centre of mass or a sphere. The error
-    names the link and what it has."""
+    cylinder along the body's ``d3`` through its centre of mass, a sphere, or the face
+    ``face`` of a box (:data:`BOX_FACES`). The error names the link and what it has."""
     import coal
 
     body = model.body(link)
     objs = _link_geometries(model, link)
+    if len(objs) == 1 and isinstance(objs[0].geometry, coal.Box):
+        return _box_face(model, link, objs[0], face)
+    if face is not None:
+        raise ValueError(f"hand {model.name!r}: digit_face {face!r} is for a box, and link {link!r} has "
+                         + ", ".join(type(go.geometry).__name__ for go in objs))
     if len(objs) == 1 and isinstance(objs[0].geometry, coal.Sphere):
         centre = _in_directors(body, objs[0].placement.translation)
         return SphereSurface(tuple(float(v) for v in centre), float(objs[0].geometry.radius))
@@ -129,7 +188,7 @@ def contact_surface(model, link: str) -> CylinderSurface | SphereSurface:
         return CylinderSurface(*body.cylinder)
     kinds = [type(go.geometry).__name__ for go in objs] or ["no collision geometry"]
     raise ValueError(f"hand {model.name!r}: link {link!r} has no contact surface: a contact needs one collision "
-                     "cylinder along the body's d3 through its centre of mass, or one sphere; it has "
+                     "cylinder along the body's d3 through its centre of mass, one sphere or one box; it has "
                      + ", ".join(kinds))
 
 

@@ -131,8 +131,10 @@ def _checked(spec: HandDescriptionFile, model: HandModel, path: Path) -> HandDes
             fail(f"surface on link {surface.link!r} is a {surface.kind}, but the link has {has}")
     moving = [m.names[j] for j in range(1, m.njoints) if m.joints[j].nv > 0]
     roles, bounds, damping = {}, {}, {}
+    # a free root held by a mount (load_hand(mounted=True)) is named once, for its six joints
+    mounts = {j.name: j.urdf_joints for j in model.joints if j.kind == "free" and len(j.urdf_joints) == 6}
     for group in spec.groups:
-        for joint in group.joints:
+        for joint in [member for name in group.joints for member in mounts.get(name, (name,))]:
             if joint not in moving:
                 fail(f"group {group.role!r}: joint {joint!r} is not a moving joint of {Path(model.source).name}")
                 continue

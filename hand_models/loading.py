@@ -16,6 +16,15 @@ culprit):
   (intersecting), or ``nino`` (non-intersecting, non-parallel; thesis eq. 2.6).
 * The URDF is a tree (URDF cannot express closed loops; a link with two
   parents is reported).
+
+``load_hand(..., mounted=True)`` expresses a free root by six one-DoF joints instead of
+Pinocchio's free-flyer (:func:`mounted_urdf`): translations along the world axes, then
+rotations about the body's z, y and x axes from the floating joint's reference orientation.
+The hand is then held by a "mount" whose coordinates are plain numbers, ``nq = nv``,
+so an optimal control problem can take them as its joint angles and Pinocchio's RNEA and ABA
+apply to them unchanged; the generalised forces of the mount are the world forces on the
+root link's frame origin (N) and the torques about the three rotation axes (N m). The
+director model is the same: the root is a free body (12 coordinates, no joint rows).
 """
 
 from __future__ import annotations
@@ -45,6 +54,18 @@ _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevolute
 _PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 _MASS_TOL = 1e-12
 _GEOM_TOL = 1e-9
+# The mount of a free root (``mounted=True``): suffix, URDF joint type, axis, limit, effort,
+# damping. The limits keep the middle rotation away from the gimbal lock at +-90 deg; the
+# efforts (N, N m) are an arm's order of magnitude and are not meant to bind (a hand weighs
+# 4-5 N). The damping is the arm's passive damping (hand_models/data/anatomy.toml, arm class of
+# ms_human_700: 0.3 N m s/rad) for the rotations, and for the translations that class over a
+# forearm's length squared, 0.3 / 0.3^2 = 3.3 N s/m (an elbow's damping felt at the wrist).
+# Undamped, the held hand is a free body that an open-loop replay of its torques leaves.
+_ARM_DAMPING, _FOREARM = 0.3, 0.3
+MOUNT = tuple((suffix, "prismatic", axis, 0.5, 100.0, _ARM_DAMPING / _FOREARM**2)
+              for suffix, axis in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))) + \
+    (("rz", "revolute", "0 0 1", np.pi, 20.0, _ARM_DAMPING), ("ry", "revolute", "0 1 0", 1.4, 20.0, _ARM_DAMPING),
+     ("rx", "revolute", "1 0 0", np.pi, 20.0, _ARM_DAMPING))
 
 
 class HandModelError(ValueError):
@@ -109,12 +130,44 @@ def _check_urdf_xml(path: Path) -> None:
         parents[c] = name
 
 
-def load_hand(name_or_path: str | Path, *, floating_base: bool = False) -> HandModel:
+def mounted_urdf(path: Path) -> str | None:
+    """The URDF text of ``path`` with its floating root joint replaced by the six one-DoF
+    joints of :data:`MOUNT` (through five massless links), or ``None`` if it has none. The
+    floating joint's ``origin`` goes to the first translation (its position) and to the first
+    rotation (its orientation); the new joints are named ``<floating joint>_<suffix>``."""
+    tree = ET.parse(path)
+    root = tree.getroot()
+    floating = [j for j in root.iter("joint") if j.get("type") == "floating"]
+    if not floating:
+        return None
+    joint = floating[0]
+    name, parent, child = joint.get("name"), joint.find("parent").get("link"), joint.find("child").get("link")
+    origin = joint.find("origin")
+    xyz = origin.get("xyz", "0 0 0") if origin is not None else "0 0 0"
+    rpy = origin.get("rpy", "0 0 0") if origin is not None else "0 0 0"
+    root.remove(joint)
+    links = [parent] + [f"{name}_{mount[0]}_link" for mount in MOUNT[:-1]] + [child]
+    for i, (suffix, kind, axis, limit, effort, damping) in enumerate(MOUNT):
+        if i < len(MOUNT) - 1:
+            ET.SubElement(root, "link", name=links[i + 1])
+        new = ET.SubElement(root, "joint", name=f"{name}_{suffix}", type=kind)
+        ET.SubElement(new, "parent", link=links[i])
+        ET.SubElement(new, "child", link=links[i + 1])
+        ET.SubElement(new, "origin", xyz=xyz if i == 0 else "0 0 0", rpy=rpy if i == 3 else "0 0 0")
+        ET.SubElement(new, "axis", xyz=axis)
+        ET.SubElement(new, "limit", lower=repr(-limit), upper=repr(limit), effort=repr(effort), velocity="10")
+        ET.SubElement(new, "dynamics", damping=repr(damping), friction="0")
+    return ET.tostring(root, encoding="unicode")
+
+
+def load_hand(name_or_path: str | Path, *, floating_base: bool = False, mounted: bool = False) -> HandModel:
     """Load a hand and build its director-coordinate model.
 
     Args:
         name_or_path: a bundled hand name or the path of a URDF.
         floating_base: add a free root joint to a URDF whose root link is fixed.
+        mounted: express a floating root joint by six one-DoF joints (:func:`mounted_urdf`);
+            no effect on a hand without one.
 
     Returns:
         The frozen :class:`HandModel`.
@@ -126,12 +179,19 @@ def load_hand(name_or_path: str | Path, *, floating_base: bool = False) -> HandM
     """
     path, package_dirs = resolve_urdf(name_or_path)
     _check_urdf_xml(path)
+    if floating_base and mounted:
+        raise ValueError("load_hand: give floating_base or mounted, not both")
+    text = mounted_urdf(path) if mounted else None
     try:
-        if floating_base:
+        if text is not None:
+            model = pin.buildModelFromXML(text)
+            geometry = pin.buildGeomFromUrdfString(model, text, pin.COLLISION, package_dirs=package_dirs)
+        elif floating_base:
             model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
         else:
             model = pin.buildModelFromUrdf(str(path))
-        geometry = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=package_dirs)
+        if text is None:
+            geometry = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=package_dirs)
     except (RuntimeError, ValueError) as err:
         raise HandModelError(f"{path}: Pinocchio could not read the URDF: {err}") from err
     return _build(model, geometry, path)
@@ -235,6 +295,30 @@ def _group_name(names: tuple[str, ...]) -> str:
     return prefix if prefix else "+".join(names)
 
 
+def _mount_chain(model: pin.Model, children: dict[int, list[int]], massless, kind_of, path: Path) -> tuple[int, ...]:
+    """The massless joints of a mount (:data:`MOUNT`): a chain of one-DoF joints from the
+    root through massless links to the first body, six joints in all, whose motions span
+    every rigid motion of that body. Empty if the root has no chain of two or more massless
+    links (a single one is a cardan or nino joint's middle link)."""
+    chain, j = [], next(iter(children[0]), None)
+    while j is not None and massless(j) and len(children[0 if not chain else chain[-1]]) == 1 and len(children[j]) == 1:
+        chain.append(j)
+        j = children[j][0]
+    if len(chain) < 2:
+        return ()
+    names = [model.names[i] for i in chain]
+    if j is None or massless(j) or len(chain) != 5 or any(kind_of(i) not in ("revolute", "prismatic") for i in [*chain, j]):
+        raise HandModelError(f"{path}: the massless links moved by joints {names} form no mount; a mount is "
+                             "five massless links between six one-DoF joints from the root to a body with mass")
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.neutral(model))
+    jac = pin.getJointJacobian(model, data, j, pin.ReferenceFrame.LOCAL)[:, [model.joints[i].idx_v for i in [*chain, j]]]
+    if np.linalg.matrix_rank(jac, 1e-9) < 6:
+        raise HandModelError(f"{path}: the mount joints {[*names, model.names[j]]} do not move their body freely "
+                             "(their axes are dependent)")
+    return tuple(chain)
+
+
 def _build(model: pin.Model, geometry: pin.GeometryModel, path: Path) -> HandModel:
     data = model.createData()
     theta_ref = pin.neutral(model)
@@ -258,12 +342,15 @@ def _build(model: pin.Model, geometry: pin.GeometryModel, path: Path) -> HandMod
     def massless(j: int) -> bool:
         return model.inertias[j].mass <= _MASS_TOL
 
-    # Classify every Pinocchio joint: body joints and massless intermediates.
+    # Classify every Pinocchio joint: body joints, massless intermediates and a mount.
+    mount = _mount_chain(model, children, massless, kind_of, path)
     intermediate: set[int] = set()
     body_joints: list[int] = []
     for j in range(1, model.njoints):
         if not massless(j):
             body_joints.append(j)
+            continue
+        if j in mount:
             continue
         kids = children[j]
         parent_ok = model.parents[j] == 0 or not massless(model.parents[j])
@@ -297,6 +384,8 @@ def _build(model: pin.Model, geometry: pin.GeometryModel, path: Path) -> HandMod
         j = b.pin_joint
         parent_j = model.parents[j]
         chain = (parent_j, j) if parent_j in intermediate else (j,)
+        if parent_j in mount:
+            chain = (*mount, j)
         top = model.parents[chain[0]]
         if top != 0 and top not in body_of_joint:
             raise HandModelError(f"{path}: joint {model.names[j]!r} hangs below a massless link")
@@ -305,6 +394,11 @@ def _build(model: pin.Model, geometry: pin.GeometryModel, path: Path) -> HandMod
         iv = model.joints[chain[0]].idx_v
         nv = sum(model.joints[i].nv for i in chain)
         urdf_names = tuple(model.names[i] for i in chain)
+        if len(chain) == 6:  # a mount: the root is a free body, its six coordinates Pinocchio's
+            floating = True
+            name = os.path.commonprefix(list(urdf_names)).rstrip("_") or urdf_names[0]
+            joints.append(Joint(name, "free", parent_name, b.link, chain, urdf_names, slice(iv, iv + nv)))
+            continue
         if kinds == ["free"]:
             if top != 0:
                 raise HandModelError(f"{path}: free joint {model.names[j]!r} is only supported at the root")

@@ -229,41 +229,53 @@ class HandModel:
         For joints other than a free root this is ``pin.integrate`` (``theta + du``
         for revolute and prismatic joints). A free root's increment is
         ``(du_phi, du_rot)``: the world translation of its centre of mass and a
-        world rotation vector about it (thesis eq. 2.3).
+        world rotation vector about it (thesis eq. 2.3); a mount's six coordinates
+        (``load_hand(mounted=True)``) are found for that placement by Newton's method.
         """
         model = self.pin_model
         du = np.asarray(du, float)
         if not self.floating_base:
             return pin.integrate(model, np.asarray(theta, float), du)
-        theta = np.asarray(theta, float).copy()
+        root, dofs = self.bodies[0], self.joints[0].dofs
         rest = du.copy()
-        rest[:6] = 0.0
-        out = pin.integrate(model, theta, rest)
-        root = self.bodies[0]
-        joint_placement = self.pin_model.jointPlacements[root.pin_joint]
-        placement = joint_placement * pin.XYZQUATToSE3(theta[:7])
+        rest[dofs] = 0.0
+        out = pin.integrate(model, np.asarray(theta, float), rest)
+        data = model.createData()
+        pin.forwardKinematics(model, data, out)
+        placement = data.oMi[root.pin_joint]
         com = placement.rotation @ root.com + placement.translation
-        rot = exp_so3(du[3:6]) @ placement.rotation
-        pos = com + du[:3] - rot @ root.com
-        out[:7] = pin.SE3ToXYZQUAT(joint_placement.inverse() * pin.SE3(rot, pos))
+        rot = exp_so3(du[dofs][3:6]) @ placement.rotation
+        target = pin.SE3(rot, com + du[dofs][:3] - rot @ root.com)
+        if model.joints[root.pin_joint].shortname() == "JointModelFreeFlyer":
+            iq = model.joints[root.pin_joint].idx_q
+            out[iq:iq + 7] = pin.SE3ToXYZQUAT(model.jointPlacements[root.pin_joint].inverse() * target)
+            return out
+        iq = [model.joints[j].idx_q for j in self.joints[0].pin_joints]
+        for _ in range(30):
+            pin.computeJointJacobians(model, data, out)
+            err = pin.log6(data.oMi[root.pin_joint].inverse() * target).vector
+            if np.max(np.abs(err)) < 1e-14:
+                break
+            jac = pin.getJointJacobian(model, data, root.pin_joint, pin.ReferenceFrame.LOCAL)[:, dofs]
+            out[iq] += np.linalg.solve(jac, err)
         return out
 
     def velocity_from_pinocchio(self, theta: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Generalised velocity ``nu`` (with ``dq/dt = P(q) nu``) for Pinocchio's ``v``.
 
-        Identity for a fixed base. For a free root Pinocchio's ``v[:6]`` is the
-        body-frame twist of the root joint frame; ``nu[:6]`` is the world velocity
-        of the root's centre of mass and its world angular velocity.
+        Identity for a fixed base. For a free root, ``nu`` holds the world velocity of the
+        root's centre of mass and its world angular velocity where Pinocchio's ``v`` has the
+        root joint's coordinates' rates (a free-flyer's body-frame twist, a mount's six rates).
         """
         v = np.asarray(v, float).copy()
         if not self.floating_base:
             return v
-        joint_placement = self.pin_model.jointPlacements[self.bodies[0].pin_joint]
-        rot = (joint_placement * pin.XYZQUATToSE3(np.asarray(theta, float)[:7])).rotation
-        c = self.bodies[0].com
-        lin, ang = v[:3], v[3:6]
-        v[:3] = rot @ (lin + np.cross(ang, c))
-        v[3:6] = rot @ ang
+        root, dofs = self.bodies[0], self.joints[0].dofs
+        data = self.pin_model.createData()
+        pin.forwardKinematics(self.pin_model, data, np.asarray(theta, float), v)
+        rot, twist = data.oMi[root.pin_joint].rotation, data.v[root.pin_joint]
+        lin, ang = np.asarray(twist.linear), np.asarray(twist.angular)
+        v[dofs] = np.concatenate([rot @ (lin + np.cross(ang, root.com)), rot @ ang])
         return v
 
     def signed_distances(self, theta: np.ndarray, shape, rotation: np.ndarray, translation: np.ndarray,

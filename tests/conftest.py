@@ -1,4 +1,4 @@
-"""Shared fixtures: the bundled hands and the Allegro hand, loaded once per session, and the
+"""Shared fixtures: the bundled hands (the full hand also on its mount) and the Allegro hand, loaded once per session, and the
 tip pinch solved for feasibility once per session."""
 
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 from hand_models import load_hand
 from hand_models.loading import example_robot_data_dir
 
-MODEL_NAMES = ["two_finger", "full_hand", "allegro"]
+MODEL_NAMES = ["two_finger", "full_hand", "full_hand_mounted", "allegro"]
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +18,8 @@ def models():
         if name not in cache:
             if name == "allegro" and example_robot_data_dir() is None:
                 pytest.skip("example-robot-data is not installed")
-            cache[name] = load_hand(name)
+            # "full_hand_mounted": its free wrist held by six one-DoF joints, as the OCP loads it
+            cache[name] = load_hand("full_hand", mounted=True) if name == "full_hand_mounted" else load_hand(name)
         return cache[name]
 
     return get

@@ -27,9 +27,10 @@ def _quintic(t, T):
             (60 * x - 180 * x**2 + 120 * x**3) / T**2)
 
 
-def _resolved_motion(nk: int = 40, nm: int = 10, damped: bool = False) -> GraspSolution:
-    """``damped``: the hand's joint damping (its URDF's) acts, and the torques carry ``D v``."""
-    model = load_hand("two_finger")
+def _resolved_motion(nk: int = 40, nm: int = 10, damped: bool = False, hand: str = "two_finger") -> GraspSolution:
+    """``damped``: the hand's joint damping (its URDF's) acts, and the torques carry ``D v``;
+    ``hand``: "full_hand" is held by its mount (its wrist moves 0.1 m and turns up to 36 deg)."""
+    model = load_hand(hand, mounted=True)
     pm = model.pin_model
     damping = pm.damping.copy() if damped else np.zeros(pm.nv)
     data = pm.createData()
@@ -66,7 +67,7 @@ def _resolved_motion(nk: int = 40, nm: int = 10, damped: bool = False) -> GraspS
             r = oMi.rotation @ (body.com + body.principal_axes @ rho[c])
             j_point = jac[:3] - np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]]) @ jac[3:]
             tau[n] += j_point.T @ forces[j, c]
-    info = {"hand_source": "two_finger", "N_k": nk, "N_m": nm, "n_c": 2, "contact_model": "hard",
+    info = {"hand_source": hand, "N_k": nk, "N_m": nm, "n_c": 2, "contact_model": "hard",
             "contacts": list(BODIES), "torques": "nodal", "torque_bounds": np.ones(pm.nv).tolist(),
             "object": {"shape": "cylinder", "radius": 0.004, "half_length": 0.06, "mass": mass},
             "friction": 0.7, "edge_margins": [0.002, 0.002], "joint_damping": damping.tolist()}
@@ -87,6 +88,17 @@ def test_a_resolved_motion_passes():
     assert report.check("inverse dynamics max").value < 0.3 * LIMITS["inverse dynamics max"]
     assert report.check("replay").value < 0.5 * LIMITS["replay"]
     assert report.check("object translation").value < 1e-9
+
+
+def test_a_resolved_motion_of_a_mounted_hand_passes_and_its_translations_are_replayed():
+    """The five-digit hand on its mount (load_hand(mounted=True)), damped as the OCP damps it
+    (the mount: the arm's passive damping, hand_models.loading.MOUNT): the mount's translations
+    are checked by the replay in metres, its rotations and the fingers' joints in degrees."""
+    report = audit(_resolved_motion(hand="full_hand", damped=True))
+    assert not _motion_failures(report), report.summary()
+    assert 0.0 < report.check("replay translation").value < 0.5 * LIMITS["replay translation"]
+    assert report.check("replay translation").where.startswith("wrist_free_")
+    assert report.check("joint step").where.split(",")[0] not in ("wrist_free_x", "wrist_free_y", "wrist_free_z")
 
 
 def test_a_damped_motion_passes_and_fails_without_its_damping():

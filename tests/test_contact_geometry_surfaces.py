@@ -55,10 +55,40 @@ def test_the_generated_phalanx_is_the_thesis_cylinder():
 
 
 def test_a_link_without_a_primitive_to_touch_with_is_named(allegro):
-    with pytest.raises(ValueError, match="link 'link_3.0' has no contact surface.*Box"):
+    with pytest.raises(ValueError, match="link 'link_3.0' touches with a box; the contact needs digit_face"):
         contact_surface(allegro, "link_3.0")
+    with pytest.raises(ValueError, match="digit_face '-y' is for a box, and link 'link_3.0_tip' has Sphere"):
+        contact_surface(allegro, "link_3.0_tip", "-y")
     with pytest.raises(KeyError, match="no body 'no_link'"):
         contact_surface(allegro, "no_link")
+
+
+def test_the_palm_face_is_a_contact_plane():
+    """The full hand's palm box, face -y (palmar): points on the plane of that face (coal: zero
+    signed distance from the box where they are inside the face), the normal the box's -y axis
+    as Pinocchio places it, and the nearest point of the face clipped to its edges."""
+    import coal
+
+    model = load_hand("full_hand", mounted=True)
+    surface = contact_surface(model, "palm", "-y")
+    assert surface.kind == "box" and surface.half_extent == pytest.approx(0.014)
+    theta = model.random_theta(np.random.default_rng(3))
+    qb = model.director_q(theta)[:12]
+    data = model.pin_model.createData()
+    pin.forwardKinematics(model.pin_model, data, theta)
+    gdata = model.pin_geometry.createData()
+    pin.updateGeometryPlacements(model.pin_model, data, model.pin_geometry, gdata)
+    i = next(i for i, go in enumerate(model.pin_geometry.geometryObjects) if go.name.startswith("palm"))
+    placed, box = gdata.oMg[i], model.pin_geometry.geometryObjects[i].geometry
+    for target in ([0.01, -0.03, 0.02], [0.2, -0.05, 0.0]):
+        rho = surface.point_towards(np.array(target))
+        assert abs(float(surface.surface_row(rho))) < 1e-15
+        x = np.asarray(digit_point(qb, rho), float)
+        local = placed.inverse().act(x)
+        assert local[1] == pytest.approx(-0.014, abs=1e-12)
+        assert np.all(np.abs(local) <= np.asarray(box.halfSide) + 1e-12)
+        np.testing.assert_allclose(np.asarray(surface.normal(qb, rho), float).ravel(), -placed.rotation[:, 1], atol=1e-12)
+    assert coal.Box is type(box)
 
 
 @pytest.mark.parametrize("bulge", [1e-3, 5e-3])

@@ -97,6 +97,29 @@ def test_full_hand_counts(models):
     assert model.moving_joints[0].kind == "free"
 
 
+def test_the_mounted_full_hand_is_the_free_hand_held_by_six_joints(models, rng):
+    """load_hand(mounted=True): the free wrist becomes three translations and three rotations
+    (nq = nv = 27, Pinocchio's own joints); the director model is the free hand's (the same
+    bodies, constraints and mass matrix), and a mount configuration and the free-flyer
+    configuration of the same palm pose give the same director configuration."""
+    free, mounted = models("full_hand"), models("full_hand_mounted")
+    assert mounted.floating_base and mounted.moving_joints[0].kind == "free"
+    assert (mounted.nb, mounted.nq, mounted.m, mounted.nu) == (free.nb, free.nq, free.m, free.nu)
+    assert mounted.pin_model.nq == mounted.pin_model.nv == 27
+    assert mounted.moving_joints[0].urdf_joints == tuple(f"wrist_free_{s}" for s in ("x", "y", "z", "rz", "ry", "rx"))
+    np.testing.assert_array_equal(mounted.M, free.M)
+    theta = mounted.random_theta(rng)
+    data = mounted.pin_model.createData()
+    pin.forwardKinematics(mounted.pin_model, data, theta)
+    palm = data.oMi[mounted.bodies[0].pin_joint]
+    theta_free = pin.neutral(free.pin_model)
+    theta_free[:7] = pin.SE3ToXYZQUAT(free.pin_model.jointPlacements[1].inverse() * palm)
+    names = [mounted.pin_model.names[j] for j in range(7, mounted.pin_model.njoints)]
+    for name, value in zip(names, theta[6:]):
+        theta_free[free.pin_model.joints[free.pin_model.getJointId(name)].idx_q] = value
+    np.testing.assert_allclose(mounted.director_q(theta), free.director_q(theta_free), atol=1e-14)
+
+
 def test_nino_constraints_survive_repeated_updates(models, rng):
     """Eq. 2.6 stays satisfied along a long chain of Fd updates (no drift off the manifold)."""
     model = models("two_finger")

@@ -37,6 +37,16 @@ def test_massless_moving_link_is_named(tmp_path):
         load_hand(path)
 
 
+def test_massless_links_from_the_root_that_are_no_mount_are_named(tmp_path):
+    """A mount (load_hand(mounted=True)) is six one-DoF joints through five massless links; two
+    massless links from the root that end at a body after three joints are none."""
+    path = _urdf(tmp_path, [("base", ""), ("m1", ""), ("m2", ""), ("a", INERTIAL)],
+                 _joint("t1", "prismatic", "base", "m1") + _joint("t2", "prismatic", "m1", "m2", axis="0 1 0")
+                 + _joint("j1", "revolute", "m2", "a"))
+    with pytest.raises(HandModelError, match=r"joints \['t1', 't2'\] form no mount"):
+        load_hand(path)
+
+
 def test_unknown_joint_type_is_named(tmp_path):
     path = _urdf(tmp_path, [("base", ""), ("a", INERTIAL)], _joint("knuckle", "ball", "base", "a"))
     with pytest.raises(HandModelError, match=r"joint 'knuckle' has type 'ball'"):

@@ -8,11 +8,24 @@ from dmocc.objectives import THESIS as OBJECTIVES
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
-SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod"]
+SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod", "tripod_sphere"]
 
 
-def test_bundled_scenarios_are_the_thesis_four_and_the_allegro_grasps():
+def test_bundled_scenarios_are_the_thesis_four_the_allegro_grasps_and_the_tripod():
     assert sorted(available()) == sorted(SCENARIOS)
+
+
+def test_the_tripod_reaches_with_the_whole_hand_held_by_its_mount():
+    """The five-digit hand's free wrist is the OCP's first six joint coordinates (its mount,
+    role "base", damped as an arm); the reach starts from the closure posture's wrist raised
+    by the scenario's approach, with the digits at rest; three contacts on distal pulps."""
+    problem = load("tripod_sphere").problem()
+    assert problem.joint_names[:6] == [f"wrist_free_{s}" for s in ("x", "y", "z", "rz", "ry", "rx")]
+    assert problem.arm[:6].all() and not problem.arm[6:].any()
+    assert (problem.damping[:6] > 0).all()
+    np.testing.assert_allclose(problem.theta_start[:3] - problem.closure["theta"][:3], [0.0, 0.0, 0.05], atol=1e-12)
+    np.testing.assert_allclose(problem.theta_start[3:6], problem.closure["theta"][3:6], atol=1e-12)
+    assert [s.kind for s in problem.surfaces] == ["cylinder"] * 3 and problem.n_lam == 9
 
 
 def test_the_allegro_pinch_touches_with_its_fingertip_spheres():

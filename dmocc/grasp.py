@@ -373,6 +373,8 @@ class GraspProblem:
         full = start is not None
         prog = MathematicalProgram("closure posture")
         span = self.upper - self.lower
+        if self.model.floating_base:  # a mount's limits are no range of motion: the hand's size and a
+            span[self.model.joints[0].dofs] = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]  # radian scale its turns
         mid = (self.upper + self.lower) / 2
         ref = mid.copy()
         for name, deg in sc.task.get("arm_posture", {}).items():

@@ -246,13 +246,18 @@ def snapshot_figure(solution, out: Path, nodes: tuple[int, ...] | None = None) -
             if isinstance(shape, coal.Cylinder):
                 r, h = shape.radius, shape.halfLength
                 local = np.stack([r * np.cos(u), r * np.sin(u), h * v])
-            elif isinstance(shape, coal.Box):
-                a = shape.halfSide
-                local = np.stack([*np.meshgrid([-a[0], a[0]], [-a[1], a[1]], indexing="ij"), np.full((2, 2), a[2])])
-                world = np.einsum("ij,jkl->ikl", M.rotation, local) + M.translation[:, None, None]
-                ax.plot_surface(*(1e3 * world), color=colour, alpha=0.5, linewidth=0)
-                points.append(1e3 * world.reshape(3, -1))
-                local = local * np.array([1, 1, -1])[:, None, None]
+            elif isinstance(shape, coal.Box):  # its six faces
+                a = np.asarray(shape.halfSide, float)
+                for k in range(3):
+                    i, j = [m for m in range(3) if m != k]
+                    for sign in (-1.0, 1.0):
+                        local = np.empty((3, 2, 2))
+                        local[i], local[j] = np.meshgrid([-a[i], a[i]], [-a[j], a[j]], indexing="ij")
+                        local[k] = sign * a[k]
+                        world = np.einsum("ij,jkl->ikl", M.rotation, local) + M.translation[:, None, None]
+                        ax.plot_surface(*(1e3 * world), color=colour, alpha=0.3, linewidth=0)
+                        points.append(1e3 * world.reshape(3, -1))
+                continue
             else:
                 continue
             world = np.einsum("ij,jkl->ikl", M.rotation, local) + M.translation[:, None, None]

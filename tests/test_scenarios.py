@@ -8,10 +8,10 @@ from dmocc.objectives import THESIS as OBJECTIVES
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
-SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod", "tripod_sphere"]
+SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod", "tripod_sphere", "power_cylinder"]
 
 
-def test_bundled_scenarios_are_the_thesis_four_the_allegro_grasps_and_the_tripod():
+def test_bundled_scenarios_are_the_thesis_four_the_allegro_grasps_and_the_full_hands():
     assert sorted(available()) == sorted(SCENARIOS)
 
 
@@ -26,6 +26,22 @@ def test_the_tripod_reaches_with_the_whole_hand_held_by_its_mount():
     np.testing.assert_allclose(problem.theta_start[:3] - problem.closure["theta"][:3], [0.0, 0.0, 0.05], atol=1e-12)
     np.testing.assert_allclose(problem.theta_start[3:6], problem.closure["theta"][3:6], atol=1e-12)
     assert [s.kind for s in problem.surfaces] == ["cylinder"] * 3 and problem.n_lam == 9
+
+
+def test_the_power_grasp_touches_with_the_palms_face():
+    """The palm's collision box touches with its palmar face (-y): the kinematic closure puts
+    that contact point on the face's plane, within the face, its normal against the
+    cylinder's side (the object's normal there, opposite); six contacts, 18 force rows."""
+    problem = load("power_cylinder").problem()
+    palm = problem.surfaces[0]
+    assert palm.kind == "box" and problem.n_lam == 18
+    rho = problem.closure["rho"][0]
+    assert abs(float(palm.surface_row(rho))) < 1e-9
+    assert np.all(rho >= np.asarray(palm.lower) - 1e-12) and np.all(rho <= np.asarray(palm.upper) + 1e-12)
+    q = problem.model.director_q(problem.closure["theta"])
+    x, n, _ = problem._digit(q, 0, rho)
+    n_obj = problem.obj.contact_frame(problem.q_obj_start, problem.closure["rho_obj"][0], problem.faces[0])[:, 0]
+    assert float(np.asarray(n, float).ravel() @ np.asarray(n_obj, float).ravel()) < -1 + 1e-8
 
 
 def test_the_allegro_pinch_touches_with_its_fingertip_spheres():

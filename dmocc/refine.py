@@ -26,6 +26,13 @@ coarser level is solved again from the finer solution restricted to its grid (th
 :func:`interpolate`), from the finest level down; the lower of the two coarse solutions is
 kept, and the report names the levels that were solved again.
 
+An interpolated start can also lead nowhere: the soft tip pinch's J3 at 120 + 120 nodes left
+its start (7e-3 off its constraints) for violations of 1e-2 to 1.5 and had not finished after
+100 minutes, while from that level's J2 solution it took 88 iterations. So a level of an
+objective other than J0 and J2 has :data:`FIRST_ATTEMPT_ITER` iterations from the interpolated
+start; if that fails, the level solves J2 from the interpolated start and the objective from
+that J2 solution (its report names the start "via J2 at this level").
+
 Between consecutive levels it reports the relative change of the objective values and of
 the phase durations, and the joint trajectories' and torques' differences at the coarse
 level's nodes (which are nodes of the finer one): RMS and largest joint-angle difference,
@@ -45,6 +52,10 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 from dmocc import objectives
 from dmocc.scenario import Scenario, with_values
+
+# iterations of a level's first attempt from the interpolated start before the start via J2 at
+# that level (the levels that converged from their interpolants took 28-337 iterations)
+FIRST_ATTEMPT_ITER = 400
 
 
 @dataclass
@@ -179,8 +190,19 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
         else:
             guess = interpolate(solutions[-1], problem)
         # every level minimises the level-0 weighted sum (the terms scaled as level 0 was)
+        via = level > 0 and objective not in ("J0", "J2")
         sol = _solve_level(problem, objective, guess, solutions[0] if solutions else None,
-                           f"level {level - 1}, interpolated" if level else "J0's solution")
+                           f"level {level - 1}, interpolated" if level else "J0's solution",
+                           {"max_iter": FIRST_ATTEMPT_ITER} if via else None)
+        if via and not sol.success:
+            log(f"[level {level}] {objective} from the interpolated start: {sol.status} after {sol.iterations} "
+                f"iterations; solving J2 at this level from it, then {objective} from J2's solution ...")
+            j2 = problem.solve("J2", initial_guess=guess, progress=True)
+            log(f"[level {level}] J2: {j2.status}, {j2.iterations} iterations, {j2.solve_time:.1f} s")
+            first = sol
+            sol = _solve_level(problem, objective, j2, solutions[0], f"level {level - 1}, interpolated, via J2 at this level")
+            sol.iterations += first.iterations + j2.iterations
+            sol.solve_time += first.solve_time + j2.solve_time
         if out is not None:
             sol.save(Path(out) / f"level_{level}")
         log(f"[level {level}] {objective}: {sol.status}, {sol.iterations} iterations, {sol.solve_time:.1f} s; "
@@ -234,11 +256,11 @@ def _saved_level(out, level: int, problem, objective: str, log):
     return sol
 
 
-def _solve_level(problem, objective: str, guess, weights, origin: str):
+def _solve_level(problem, objective: str, guess, weights, origin: str, options: dict | None = None):
     """One level's solve from ``guess`` (``origin``: where it came from), audited."""
     from dmocc.audit import audit
 
-    sol = problem.solve(objective, initial_guess=guess, scaling=weights, progress=True)
+    sol = problem.solve(objective, initial_guess=guess, scaling=weights, progress=True, options=options)
     sol.audit = audit(sol, problem.model)
     sol.info["audit"] = sol.audit.to_dict()
     sol.info["refine_start"] = origin

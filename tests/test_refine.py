@@ -101,7 +101,7 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
         def __init__(self, level):
             self.level = level
 
-        def solve(self, objective, initial_guess=None, scaling=None, progress=False):
+        def solve(self, objective, initial_guess=None, scaling=None, progress=False, options=None):
             if objective == "J0":
                 return _Solution(0, 9.0, "")
             restricted = isinstance(initial_guess, dict) and initial_guess.get("from") == self.level + 1
@@ -130,6 +130,50 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
     assert [s.info["refine_start"] for s in solutions] == ["J0's solution", "level 2, restricted",
                                                            "level 1, interpolated"]
     assert not changes[0].converged() and changes[1].converged()  # 0 -> 1 still differs by 19 %
+
+
+def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypatch):
+    """J3 at level 1 fails within its first attempt's iterations from the interpolated start
+    (FIRST_ATTEMPT_ITER, a max_iter option): the level solves J2 from that start, then J3 from
+    J2's solution with level 0's weights; the report names the start, and the level's
+    iterations count all three solves."""
+    import dmocc.refine as refine_module
+
+    calls = []
+
+    class Problem:
+        model = None
+
+        def __init__(self, level):
+            self.level = level
+
+        def solve(self, objective, initial_guess=None, scaling=None, progress=False, options=None):
+            calls.append((self.level, objective, options, getattr(initial_guess, "objective", "interpolated")))
+            sol = _Solution(self.level, 1.0, "")
+            # J3 is a sum over the manipulation nodes: the same per node at both levels
+            sol.objective, sol.objectives = objective, {"J2": 1.0, "J3": float(3 * 2**self.level + 1)}
+            if self.level == 1 and objective == "J3" and options is not None:
+                sol.success, sol.status, sol.iterations = False, "Maximum_Iterations_Exceeded", options["max_iter"]
+            return sol
+
+    class Scenario:
+        def __init__(self, level):
+            self.nodes_reaching = self.nodes_manipulation = 3 * 2**level
+            self.level = level
+
+        def problem(self):
+            return Problem(self.level)
+
+    monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
+    monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": "coarser"})
+    monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
+        "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
+    solutions, _ = refine_module.refine(Scenario(0), "J3", levels=2, log=lambda line: None)
+    limit = {"max_iter": refine_module.FIRST_ATTEMPT_ITER}
+    assert calls == [(0, "J0", None, "interpolated"), (0, "J3", None, "J0"), (1, "J3", limit, "interpolated"),
+                     (1, "J2", None, "interpolated"), (1, "J3", None, "J2")]
+    assert solutions[1].success and solutions[1].info["refine_start"] == "level 0, interpolated, via J2 at this level"
+    assert solutions[1].iterations == refine_module.FIRST_ATTEMPT_ITER + 2
 
 
 def test_a_resumed_refinement_takes_a_saved_level_only_if_it_is_that_levels_solution(tip_pinch_j0, fine_tip_pinch,

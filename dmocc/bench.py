@@ -509,7 +509,7 @@ def derivatives(scenario: str = "tip_pinch_hard", evaluations: int = 20, out_dir
             problem = load(scenario).problem(keep_calls=keep)
             prog = problem.program
             build = prog.prepare("ipopt")
-            x0 = prog.pack(problem.default_initial_guess())
+            x0 = problem.pack(problem.default_initial_guess())
             p = prog.parameter_values()
             solver = prog._solver("ipopt", {}, False)
             hess, jac = solver.get_function("nlp_hess_l"), solver.get_function("nlp_jac_g")

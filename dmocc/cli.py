@@ -292,6 +292,31 @@ def _refine(args: argparse.Namespace) -> int:
     return 0 if changes[-1].converged() else 1
 
 
+def _synergy_ocp(args: argparse.Namespace) -> int:
+    from dmocc.scenario import load
+    from dmocc.synergy_ocp import sweep, table
+
+    try:
+        counts = [int(c) for c in args.n_z.split(",")]
+        if not counts or any(not 1 <= c <= 15 for c in counts):
+            raise ValueError(f"--n-z {args.n_z!r}: give synergy counts from 1 to 15, e.g. 15,10,5,3,2")
+        scenario = load(args.scenario)
+        if args.hybrid is not None and not 1 <= args.hybrid < scenario.nodes_reaching:
+            raise ValueError(f"--hybrid {args.hybrid}: give 1 to nodes_reaching - 1 = {scenario.nodes_reaching - 1} "
+                             "reaching nodes before closure with independent fingers")
+        if args.out:
+            writable_directory(args.out)
+    except (OSError, ValueError) as err:
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
+    rows = sweep(scenario, counts, args.hybrid, args.objective, args.out,
+                 log=lambda line: print(line, file=sys.stderr, flush=True))
+    print(table(rows, args.objective))
+    if args.out:
+        print(f"wrote {Path(args.out) / 'synergy_ocp.md'}, synergy_ocp.json, synergy_ocp.png and one folder per solve")
+    return 0 if rows[0].success else 1
+
+
 def _thumb_workspace(args: argparse.Namespace) -> int:
     from dmocc import thumb_workspace as tw
 
@@ -563,6 +588,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")
     p.add_argument("--out", help="directory for level_<L>/ solutions, refine.md and refine.json")
     p.set_defaults(func=_refine)
+
+    p = sub.add_parser("synergy-ocp", help="the grasping OCP with a reach driven by n_z postural synergies, swept",
+                       description="Solve a full-hand scenario (e.g. tripod_sphere, power_cylinder) with independent "
+                                   "joints, then with the fingers' joint angles at the reaching nodes following the "
+                                   "first n_z of Santello's synergies from the start posture (thesis eq. 6.2-6.3; the "
+                                   "wrist and the torques independent, the manipulation free), for each n_z given, "
+                                   "each warm-started from the previous solve; with --hybrid K also the hybrid form "
+                                   "(eq. 6.9: independent fingers for the last K reaching nodes). Each solve is J0, "
+                                   "then --objective from it. Prints a table of problem size, iterations, time (and "
+                                   "their ratios to the independent OCP), J1-J3, success, audit verdict and force "
+                                   "closure at the closure node; with --out also each solution, synergy_ocp.md/.json "
+                                   "and a figure of the objective and the time against n_z.")
+    p.add_argument("scenario", help="scenario name or .toml file (a hand with Santello's joints: full_hand)")
+    p.add_argument("--n-z", default="15,10,5,3,2", help="synergy counts, comma-separated (default 15,10,5,3,2)")
+    p.add_argument("--hybrid", type=int, help="also the hybrid form, with this many independent reaching nodes")
+    p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
+    p.add_argument("--out", help="directory for the solutions, the table and the figure")
+    p.set_defaults(func=_synergy_ocp)
 
     p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",
                        description="For each thumb model (base, variant_1..4, universal; urdf/thumb_*.urdf) and each "

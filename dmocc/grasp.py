@@ -76,6 +76,7 @@ from hand_models.contact_geometry import (BOX_COVER_BULGE, BOX_COVER_BULGE_AWAY,
 from hand_models.description import load_description
 from hand_models.objects import Box, Cylinder, default_face
 from hand_models.loading import BUNDLED
+from synergies.santello import SynergyMap
 
 # the scenario's [torque_bounds] key of each joint role of the hand description
 _BOUND_KEYS = {"base": "forearm", "arm": "forearm", "wrist": "wrist", "thumb": "thumb", "finger": "fingers"}
@@ -170,6 +171,14 @@ class GraspProblem:
         self.theta_start = self._start_posture()
         self.torque_scale = self._torque_scale()
         self.damping = np.array([self.description.damping[n] if sc.joint_damping else 0.0 for n in self.joint_names])
+        # a reach driven by postural synergies (thesis eq. 6.2-6.3, 6.9): at the synergy nodes the
+        # fingers' joint angles are theta_start + B_z z_n (z_n the amplitudes, summed increments)
+        self.synergy_basis, self.synergy_nodes = None, []
+        if sc.synergies:
+            basis = SynergyMap(model, sc.synergies["n_z"]).B_z
+            basis[self.arm] = 0.0  # the wrist (a mount, an arm) moves independently
+            self.synergy_basis = basis
+            self.synergy_nodes = list(range(1, self.nk - sc.synergies["hybrid"] + 1))
         self._build()
         self.build_time = time.perf_counter() - t0
         self.solver_build_time: dict[str, float] = {}
@@ -691,7 +700,7 @@ class GraspProblem:
         lo_t = np.tile(self.lower, (N + 1, 1))
         hi_t = np.tile(self.upper, (N + 1, 1))
         lo_t[0] = hi_t[0] = self.theta_start
-        theta = prog.new_variables("theta", (N + 1, nu), lo_t, hi_t)
+        theta = self._joint_angles(prog, lo_t, hi_t)
         # the torque, duration and final object bounds and the parameters below: _pose_numbers
         tau = prog.new_variables("tau", (N + 1, nu))
         T = prog.new_variables("T", (2,))
@@ -839,7 +848,7 @@ class GraspProblem:
         for j in range(1, min(sc.landing_steps, k) + 1):
             add_call(E["landing"], -np.inf, (j * sc.landing_step) ** 2, args=(th(k - j), th(k - j + 1), rho),
                      group="landing", label=f"step {k - j}")
-        for n in range(1, k):
+        for n in (n for n in range(1, k) if n not in self.synergy_nodes):  # (the synergies couple theirs)
             for pip, dip, ratio in self._coupled_pairs():
                 prog.add_constraint(theta[n, dip] - ratio * theta[n, pip], group="finger coupling",
                                     label=f"node {n}")
@@ -985,6 +994,70 @@ class GraspProblem:
         self._pose_numbers()
 
     # ------------------------------------------------------------------ initial guess
+    def _synergy_mask(self) -> np.ndarray:
+        """(N+1, nu) bool: the joint angles the synergy amplitudes set (the fingers at the
+        synergy nodes); all False without synergies."""
+        mask = np.zeros((self.N + 1, self.model.nu), bool)
+        if self.synergy_basis is not None:
+            mask[np.ix_(self.synergy_nodes, ~self.arm)] = True
+        return mask
+
+    def _joint_angles(self, prog, lower: np.ndarray, upper: np.ndarray):
+        """The joint angles ``theta`` (N+1, nu) of the program: a variable block, or with
+        synergies the free entries (block "theta", the others in node order) and, at the synergy
+        nodes, ``theta_start + B_z z_n`` of the amplitudes (block "synergy amplitudes", one row
+        per synergy node), their joint limits as constraints. The program then has
+        ``(nu - 6 - n_z)`` fewer variables per synergy node (the wrist's 6 stay)."""
+        mask = self._synergy_mask()
+        if not mask.any():
+            return prog.new_variables("theta", (self.N + 1, self.model.nu), lower, upper)
+        free = prog.new_variables("theta", (int((~mask).sum()),), lower[~mask], upper[~mask])
+        n_z = self.synergy_basis.shape[1]
+        z = prog.new_variables("synergy amplitudes", (len(self.synergy_nodes), n_z))
+        fingers = np.where(~self.arm)[0]
+        basis = ca.DM(self.synergy_basis[fingers])
+        theta = ca.SX(self.N + 1, self.model.nu)
+        at = 0
+        for n in range(self.N + 1):
+            for j in range(self.model.nu):
+                if not mask[n, j]:
+                    theta[n, j] = free[at]
+                    at += 1
+        for i, n in enumerate(self.synergy_nodes):
+            row = ca.DM(self.theta_start[fingers]) + basis @ z[i, :].T
+            for c, j in enumerate(fingers):
+                theta[n, j] = row[c]
+            prog.add_constraint(row, lower[n, fingers], upper[n, fingers], group="joint limits (synergies)",
+                                label=f"node {n}")
+        return theta
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """The program's flat vector of named values (a guess or a solution; missing names from
+        the program's stored guess). With synergies, full joint angles ``theta`` (N+1, nu) are
+        split into the free entries and the amplitudes that fit the synergy nodes' finger angles
+        best (least squares; exactly, for angles of the synergy subspace)."""
+        mask = self._synergy_mask()
+        if not mask.any() or "theta" not in values or np.shape(values["theta"]) != mask.shape:
+            return self.program.pack(values)
+        theta = np.asarray(values["theta"], float)
+        fingers = np.where(~self.arm)[0]
+        amplitudes = np.linalg.lstsq(self.synergy_basis[fingers],
+                                     (theta[self.synergy_nodes][:, fingers] - self.theta_start[fingers]).T, rcond=None)[0]
+        return self.program.pack({**values, "theta": theta[~mask], "synergy amplitudes": amplitudes.T})
+
+    def full_values(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The solution's named values with ``theta`` as the full (N+1, nu) joint angles (with
+        synergies: the free entries and the synergy nodes' ``theta_start + B_z z_n``)."""
+        mask = self._synergy_mask()
+        if not mask.any():
+            return dict(values)
+        theta = np.empty(mask.shape)
+        theta[~mask] = np.ravel(values["theta"])
+        fingers = np.where(~self.arm)[0]
+        z = np.asarray(values["synergy amplitudes"], float).reshape(len(self.synergy_nodes), -1)
+        theta[np.ix_(self.synergy_nodes, fingers)] = self.theta_start[fingers] + z @ self.synergy_basis[fingers].T
+        return {**values, "theta": theta}
+
     def default_initial_guess(self) -> dict[str, np.ndarray]:
         """The kinematic guess the solves start from (:func:`dmocc.initial_guess.kinematic_guess`)."""
         return kinematic_guess(self)

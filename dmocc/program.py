@@ -529,7 +529,7 @@ class MathematicalProgram:
             if b.size:
                 k = int(np.argmax(v))
                 groups[f"bounds {b.name}"] = Violation(f"bounds {b.name}", float(v[k]), b.name, k, b.size)
-        values = {b.name: _reshape(x[b.offset:b.offset + b.size], b.sym.shape) for b in self._vars}
+        values = self.unpack(x)
         terms = np.asarray(terms_fn(x, p)).ravel()
         cost_terms = {name: float(t) for name, t in zip(self._costs, terms)}
         return MathematicalProgramResult(success, status, solver, float(sum(cost_terms.values())), iterations,
@@ -548,6 +548,10 @@ class MathematicalProgram:
 
     def parameter_values(self) -> np.ndarray:
         return self._vec(self._params, "x0")
+
+    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """The values of a flat vector by variable name, in their shapes (``pack``'s inverse)."""
+        return {b.name: _reshape(np.asarray(x, float)[b.offset:b.offset + b.size], b.sym.shape) for b in self._vars}
 
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
         """A flat vector from values by variable name (missing ones from the stored guess)."""

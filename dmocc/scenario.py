@@ -147,6 +147,7 @@ class Scenario:
     joint_damping: bool = True  # the hand description's passive joint damping; False: none (the thesis' hand)
     edge_margin: float = EDGE_MARGIN
     thesis_nodes: tuple[int, int] | None = None
+    synergies: dict | None = None  # {"n_z", "hybrid"}: the reach driven by postural synergies
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False)
 
@@ -300,6 +301,7 @@ def _from_dict(raw: dict, source: str) -> Scenario:
         joint_damping=bool(given("joint_damping", True)),
         edge_margin=float(given("edge_margin", EDGE_MARGIN)),
         thesis_nodes=tuple(v.thesis_nodes) if v.thesis_nodes else None,
+        synergies=v.synergies.model_dump() if v.synergies is not None else None,
         source=source,
         raw=raw,
     )

@@ -125,6 +125,15 @@ class TaskSpec(_Table):
         return self
 
 
+class SynergiesSpec(_Table):
+    """``[synergies]``: the reach driven by postural synergies (thesis ch. 6, eq. 6.2-6.3): the
+    fingers' joint angles follow the first ``n_z`` of Santello's synergies from the start
+    posture; the last ``hybrid`` reaching nodes before closure move them independently (eq. 6.9)."""
+
+    n_z: Annotated[int, Field(strict=True, ge=1, le=15)]
+    hybrid: Annotated[int, Field(strict=True, ge=0)] = 0
+
+
 class ScenarioFile(_Table):
     """One grasping task (``dmocc/scenarios/*.toml``)."""
 
@@ -158,6 +167,7 @@ class ScenarioFile(_Table):
     start_weight: NonNegative | None = None
     joint_damping: Annotated[bool, Field(strict=True)] | None = None
     edge_margin: NonNegative | None = None
+    synergies: SynergiesSpec | None = None
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -167,6 +177,9 @@ class ScenarioFile(_Table):
         if not lo <= self.duration_initial <= hi:
             raise ValueError(f"duration_initial {self.duration_initial} lies outside duration_bounds "
                              f"{self.duration_bounds}")
+        if self.synergies is not None and self.synergies.hybrid >= self.nodes_reaching:
+            raise ValueError(f"synergies.hybrid = {self.synergies.hybrid}: must be below nodes_reaching = "
+                             f"{self.nodes_reaching} (the synergy nodes are the reach's first nodes)")
         if self.contact_model == "soft" and self.torsional_friction <= 0:
             raise ValueError("soft contacts need torsional_friction > 0 (m: the largest moment about the "
                              "normal per newton of normal force)")

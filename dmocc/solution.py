@@ -58,7 +58,7 @@ class GraspSolution:
     def from_result(cls, problem, objective, result, multipliers: dict | None = None) -> "GraspSolution":
         """The solution of ``result``; ``multipliers`` (``lam_x``, ``lam_g`` and the objective
         weights they belong to, as given and as scaled for the solver) are kept for restarts."""
-        values = {name: np.asarray(v) for name, v in result.values.items()}
+        values = {name: np.asarray(v) for name, v in problem.full_values(result.values).items()}
         sol = cls(
             scenario=problem.scenario.name,
             scenario_digest=problem.scenario.digest,

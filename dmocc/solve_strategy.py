@@ -98,7 +98,7 @@ def solve(problem, objective: str = "J0", initial_guess=None, solver: str = "ipo
     else:
         values = initial_guess.variables
     try:
-        x0 = problem.program.pack(values)
+        x0 = problem.pack(values)
     except GuessMismatch as err:
         origin = ""
         if hasattr(initial_guess, "scenario"):

@@ -110,8 +110,8 @@ def _save(solution, out, label: str) -> None:
 def table(rows: list[SweepRow], objective: str) -> str:
     """The sweep as a Markdown table, with each row's size and time over the independent OCP's."""
     ref = rows[0]
-    lines = [f"| OCP | variables (ratio) | equalities | inequalities | success | iterations | time (s, ratio) | "
-             f"J1 (closure) | J2 | J3 | audit | force closure |", "|" + "---|" * 12]
+    lines = ["| OCP | variables (ratio) | equalities | inequalities | success | iterations | time (s, ratio) | "
+             "J1 (closure) | J2 | J3 | audit | force closure |", "|" + "---|" * 12]
     for r in rows:
         o = r.objectives
         lines.append(f"| {r.label} | {r.variables} ({r.variables / ref.variables:.3f}) | {r.equalities} | "

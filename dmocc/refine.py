@@ -29,8 +29,8 @@ kept, and the report names the levels that were solved again.
 An interpolated start can also lead nowhere: the soft tip pinch's J3 at 120 + 120 nodes left
 its start (7e-3 off its constraints) for violations of 1e-2 to 1.5 and had not finished after
 100 minutes, while from that level's J2 solution it took 88 iterations. So a level of an
-objective other than J0 and J2 has :data:`FIRST_ATTEMPT_ITER` iterations from the interpolated
-start; if that fails, the level solves J2 from the interpolated start and the objective from
+objective other than J0 and J2 has :data:`FIRST_ATTEMPT_ITER` iterations and
+:data:`FIRST_ATTEMPT_WALL` seconds from the interpolated start; if that fails, the level solves J2 from the interpolated start and the objective from
 that J2 solution (its report names the start "via J2 at this level").
 
 Between consecutive levels it reports the relative change of the objective values and of
@@ -53,9 +53,11 @@ from scipy.spatial.transform import Rotation, RotationSpline
 from dmocc import objectives
 from dmocc.scenario import Scenario, with_values
 
-# iterations of a level's first attempt from the interpolated start before the start via J2 at
-# that level (the levels that converged from their interpolants took 28-337 iterations)
+# iterations and wall time (s) of a level's first attempt from the interpolated start before the
+# start via J2 at that level (the levels that converged from their interpolants took 28-337
+# iterations; the soft tip pinch's J3 at 120 + 120 nodes spent 370 s in its 24th iteration)
 FIRST_ATTEMPT_ITER = 400
+FIRST_ATTEMPT_WALL = 1200.0
 
 
 @dataclass
@@ -193,7 +195,7 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
         via = level > 0 and objective not in ("J0", "J2")
         sol = _solve_level(problem, objective, guess, solutions[0] if solutions else None,
                            f"level {level - 1}, interpolated" if level else "J0's solution",
-                           {"max_iter": FIRST_ATTEMPT_ITER} if via else None)
+                           {"max_iter": FIRST_ATTEMPT_ITER, "max_wall_time": FIRST_ATTEMPT_WALL} if via else None)
         if via and not sol.success:
             log(f"[level {level}] {objective} from the interpolated start: {sol.status} after {sol.iterations} "
                 f"iterations; solving J2 at this level from it, then {objective} from J2's solution ...")

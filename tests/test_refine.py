@@ -134,7 +134,7 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
 
 def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypatch):
     """J3 at level 1 fails within its first attempt's iterations from the interpolated start
-    (FIRST_ATTEMPT_ITER, a max_iter option): the level solves J2 from that start, then J3 from
+    (FIRST_ATTEMPT_ITER and FIRST_ATTEMPT_WALL, IPOPT options): the level solves J2 from that start, then J3 from
     J2's solution with level 0's weights; the report names the start, and the level's
     iterations count all three solves."""
     import dmocc.refine as refine_module
@@ -169,7 +169,7 @@ def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypat
     monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
         "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
     solutions, _ = refine_module.refine(Scenario(0), "J3", levels=2, log=lambda line: None)
-    limit = {"max_iter": refine_module.FIRST_ATTEMPT_ITER}
+    limit = {"max_iter": refine_module.FIRST_ATTEMPT_ITER, "max_wall_time": refine_module.FIRST_ATTEMPT_WALL}
     assert calls == [(0, "J0", None, "interpolated"), (0, "J3", None, "J0"), (1, "J3", limit, "interpolated"),
                      (1, "J2", None, "interpolated"), (1, "J3", None, "J2")]
     assert solutions[1].success and solutions[1].info["refine_start"] == "level 0, interpolated, via J2 at this level"

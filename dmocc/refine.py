@@ -30,8 +30,11 @@ An interpolated start can also lead nowhere: the soft tip pinch's J3 at 120 + 12
 its start (7e-3 off its constraints) for violations of 1e-2 to 1.5 and had not finished after
 100 minutes, while from that level's J2 solution it took 88 iterations. So a level of an
 objective other than J0 and J2 has :data:`FIRST_ATTEMPT_ITER` iterations and
-:data:`FIRST_ATTEMPT_WALL` seconds from the interpolated start; if that fails, the level solves J2 from the interpolated start and the objective from
-that J2 solution (its report names the start "via J2 at this level").
+:data:`FIRST_ATTEMPT_WALL` seconds from the interpolated start; if that fails, the level solves
+J2 at the coarser level from its solution, J2 here from that interpolated (the path of ``dmocc
+refine --objective J2``, which converged in every bundled scenario; J2 at 120 nodes from the J3
+interpolant spent 240 s in one iteration) and the objective from it (its report names the
+start "via J2").
 
 Between consecutive levels it reports the relative change of the objective values and of
 the phase durations, and the joint trajectories' and torques' differences at the coarse
@@ -198,13 +201,17 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
                            {"max_iter": FIRST_ATTEMPT_ITER, "max_wall_time": FIRST_ATTEMPT_WALL} if via else None)
         if via and not sol.success:
             log(f"[level {level}] {objective} from the interpolated start: {sol.status} after {sol.iterations} "
-                f"iterations; solving J2 at this level from it, then {objective} from J2's solution ...")
-            j2 = problem.solve("J2", initial_guess=guess, progress=True)
-            log(f"[level {level}] J2: {j2.status}, {j2.iterations} iterations, {j2.solve_time:.1f} s")
+                f"iterations; solving J2 at level {level - 1} from its {objective}, J2 here from that interpolated, "
+                f"then {objective} from J2's solution ...")
+            coarse = problems[-1].solve("J2", initial_guess=solutions[-1], progress=True)
+            j2 = problem.solve("J2", initial_guess=interpolate(coarse, problem), progress=True)
+            log(f"[level {level}] J2: {coarse.iterations} iterations at level {level - 1}, {j2.status}, "
+                f"{j2.iterations} iterations here")
             first = sol
-            sol = _solve_level(problem, objective, j2, solutions[0], f"level {level - 1}, interpolated, via J2 at this level")
-            sol.iterations += first.iterations + j2.iterations
-            sol.solve_time += first.solve_time + j2.solve_time
+            sol = _solve_level(problem, objective, j2, solutions[0], f"level {level - 1}, via J2 at levels {level - 1} "
+                               f"and {level}")
+            sol.iterations += first.iterations + coarse.iterations + j2.iterations
+            sol.solve_time += first.solve_time + coarse.solve_time + j2.solve_time
         if out is not None:
             sol.save(Path(out) / f"level_{level}")
         log(f"[level {level}] {objective}: {sol.status}, {sol.iterations} iterations, {sol.solve_time:.1f} s; "

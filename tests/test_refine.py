@@ -134,9 +134,9 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
 
 def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypatch):
     """J3 at level 1 fails within its first attempt's iterations from the interpolated start
-    (FIRST_ATTEMPT_ITER and FIRST_ATTEMPT_WALL, IPOPT options): the level solves J2 from that start, then J3 from
-    J2's solution with level 0's weights; the report names the start, and the level's
-    iterations count all three solves."""
+    (FIRST_ATTEMPT_ITER and FIRST_ATTEMPT_WALL, IPOPT options): J2 at level 0 from its J3, J2 at
+    level 1 from that interpolated, then J3 from that J2 with level 0's weights; the report
+    names the start, and the level's iterations count all four solves."""
     import dmocc.refine as refine_module
 
     calls = []
@@ -171,9 +171,9 @@ def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypat
     solutions, _ = refine_module.refine(Scenario(0), "J3", levels=2, log=lambda line: None)
     limit = {"max_iter": refine_module.FIRST_ATTEMPT_ITER, "max_wall_time": refine_module.FIRST_ATTEMPT_WALL}
     assert calls == [(0, "J0", None, "interpolated"), (0, "J3", None, "J0"), (1, "J3", limit, "interpolated"),
-                     (1, "J2", None, "interpolated"), (1, "J3", None, "J2")]
-    assert solutions[1].success and solutions[1].info["refine_start"] == "level 0, interpolated, via J2 at this level"
-    assert solutions[1].iterations == refine_module.FIRST_ATTEMPT_ITER + 2
+                     (0, "J2", None, "J3"), (1, "J2", None, "interpolated"), (1, "J3", None, "J2")]
+    assert solutions[1].success and solutions[1].info["refine_start"] == "level 0, via J2 at levels 0 and 1"
+    assert solutions[1].iterations == refine_module.FIRST_ATTEMPT_ITER + 3
 
 
 def test_a_resumed_refinement_takes_a_saved_level_only_if_it_is_that_levels_solution(tip_pinch_j0, fine_tip_pinch,

@@ -8,7 +8,7 @@ from dmocc.objectives import THESIS as OBJECTIVES
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
-SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod", "tripod_sphere", "power_cylinder"]
+SCENARIOS = THESIS + ["allegro_pinch", "allegro_tripod", "tripod_sphere", "power_cylinder", "prismatic2_cylinder"]
 
 
 def test_bundled_scenarios_are_the_thesis_four_the_allegro_grasps_and_the_full_hands():

@@ -310,7 +310,7 @@ def _synergy_ocp(args: argparse.Namespace) -> int:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     rows = sweep(scenario, counts, args.hybrid, args.objective, args.out,
-                 log=lambda line: print(line, file=sys.stderr, flush=True))
+                 log=lambda line: print(line, file=sys.stderr, flush=True), max_iter=args.max_iter)
     print(table(rows, args.objective))
     if args.out:
         print(f"wrote {Path(args.out) / 'synergy_ocp.md'}, synergy_ocp.json, synergy_ocp.png and one folder per solve")
@@ -604,7 +604,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-z", default="15,10,5,3,2", help="synergy counts, comma-separated (default 15,10,5,3,2)")
     p.add_argument("--hybrid", type=int, help="also the hybrid form, with this many independent reaching nodes")
     p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
-    p.add_argument("--out", help="directory for the solutions, the table and the figure")
+    p.add_argument("--out", help="directory for the solutions, the table and the figure; run again on it, the "
+                                 "solves saved there are kept")
+    p.add_argument("--max-iter", type=int, help="iterations of each synergy OCP solve (one attempt; default: the "
+                                                "solver's attempts, up to thousands of iterations where the "
+                                                "synergies cannot close the grasp)")
     p.set_defaults(func=_synergy_ocp)
 
     p = sub.add_parser("thumb-workspace", help="thumb-tip workspace volumes of the thumb models (thesis table 2.2)",

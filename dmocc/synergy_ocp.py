@@ -56,16 +56,32 @@ def _row(label: str, n_z, hybrid, problem, solution, solve_time: float, iteratio
                     bool(quality.get("force_closure", 0.0) > 0.5), solution.status)
 
 
-def _solve(problem, objective: str, guess, log, label: str):
+def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None = None, out=None):
     """J0 (from ``guess``) then ``objective`` from J0's solution, audited; the last solution,
-    its time and iterations over both solves."""
+    its time and iterations over both solves. ``max_iter``: one attempt of at most that many
+    iterations per solve. A solution of this problem and objective saved in ``out/<label>``
+    by an earlier run is taken as it is (its time and iterations as recorded)."""
     from dmocc.audit import audit
+    from dmocc.solution import GraspSolution, SolutionFileError
 
-    first = problem.solve("J0", initial_guess=guess, progress=True)
+    path = _path(out, label)
+    if path is not None and (path / "metadata.json").is_file():
+        try:
+            saved = GraspSolution.load(path)
+        except SolutionFileError:
+            saved = None
+        if saved is not None and saved.scenario_digest == problem.scenario.digest and saved.objective == objective:
+            saved.audit = audit(saved, problem.model)
+            time_, its = saved.info.get("sweep_time", saved.solve_time), saved.info.get("sweep_iterations", saved.iterations)
+            log(f"[{label}] {objective} from {path} (an earlier run): {saved.status}; audit {saved.audit.verdict()}")
+            return saved, time_, its
+    options = {"max_iter": max_iter} if max_iter else None
+    first = problem.solve("J0", initial_guess=guess, progress=True, options=options)
     sol, time_, its = first, first.solve_time, first.iterations
     if objective != "J0" and first.success:
-        sol = problem.solve(objective, initial_guess=first, progress=True)
+        sol = problem.solve(objective, initial_guess=first, progress=True, options=options)
         time_, its = time_ + sol.solve_time, its + sol.iterations
+    sol.info["sweep_time"], sol.info["sweep_iterations"] = time_, its
     sol.audit = audit(sol, problem.model)
     sol.info["audit"] = sol.audit.to_dict()
     log(f"[{label}] {objective}: {sol.status}, {its} iterations, {time_:.1f} s; audit {sol.audit.verdict()}")
@@ -73,15 +89,17 @@ def _solve(problem, objective: str, guess, log, label: str):
 
 
 def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, objective: str = "J2",
-          out: str | Path | None = None, log=print) -> list[SweepRow]:
+          out: str | Path | None = None, log=print, max_iter: int | None = None) -> list[SweepRow]:
     """The independent OCP and the synergy OCP for each of ``counts`` (see the module
     docstring); with ``out``, each solution in ``out/<label>/`` and the table in
-    ``synergy_ocp.md`` and ``synergy_ocp.json``, and the figures."""
+    ``synergy_ocp.md`` and ``synergy_ocp.json``, and the figures; run again on the same
+    ``out``, the solves saved there are taken as they are. ``max_iter`` bounds each solve of
+    the synergy OCPs (one attempt; a grasp the synergies cannot close makes IPOPT crawl)."""
     rows, t0 = [], time.perf_counter()
     base = with_values(scenario, {"synergies": None}) if scenario.synergies else scenario
     log(f"[independent] building {base.name} ...")
     problem = base.problem()
-    sol, solve_time, its = _solve(problem, objective, None, log, "independent")
+    sol, solve_time, its = _solve(problem, objective, None, log, "independent", out=out)
     rows.append(_row("independent", None, None, problem, sol, solve_time, its))
     _save(sol, out, "independent")
     guesses = {None: sol, hybrid: sol}
@@ -92,7 +110,7 @@ def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, obje
             log(f"[{label}] building ({time.perf_counter() - t0:.0f} s elapsed) ...")
             problem = variant.problem()
             previous = guesses.get(k) if guesses.get(k) is not None and guesses[k].success else guesses[None]
-            sol, solve_time, its = _solve(problem, objective, previous, log, label)
+            sol, solve_time, its = _solve(problem, objective, previous, log, label, max_iter, out)
             rows.append(_row(label, int(n_z), int(k), problem, sol, solve_time, its))
             _save(sol, out, label)
             if sol.success:
@@ -102,9 +120,13 @@ def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, obje
     return rows
 
 
+def _path(out, label: str) -> Path | None:
+    return Path(out) / label.replace(" = ", "_").replace(", ", "_").replace(" ", "_") if out is not None else None
+
+
 def _save(solution, out, label: str) -> None:
     if out is not None:
-        solution.save(Path(out) / label.replace(" = ", "_").replace(", ", "_").replace(" ", "_"))
+        solution.save(_path(out, label))
 
 
 def table(rows: list[SweepRow], objective: str) -> str:

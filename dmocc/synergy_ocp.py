@@ -48,7 +48,7 @@ class SweepRow:
 
 def _row(label: str, n_z, hybrid, problem, solution, solve_time: float, iterations: int) -> SweepRow:
     size = problem.problem_size()
-    quality = solution.info.get("quality") or {}
+    quality = solution.info.get("quality") or problem.quality_at_closure(solution)
     return SweepRow(label, n_z, hybrid, size["variables"], size["equalities"], size["inequalities"],
                     bool(solution.success), iterations, solve_time,
                     {k: float(v) for k, v in solution.objectives.items() if k != "J0"},
@@ -84,7 +84,8 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
     sol.info["sweep_time"], sol.info["sweep_iterations"] = time_, its
     sol.audit = audit(sol, problem.model)
     sol.info["audit"] = sol.audit.to_dict()
-    log(f"[{label}] {objective}: {sol.status}, {its} iterations, {time_:.1f} s; audit {sol.audit.verdict()}")
+    solved = objective if sol is not first or objective == "J0" else "J0 (so no " + objective + ")"
+    log(f"[{label}] {solved}: {sol.status}, {its} iterations, {time_:.1f} s; audit {sol.audit.verdict()}")
     return sol, time_, its
 
 

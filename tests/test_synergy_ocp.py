@@ -71,3 +71,24 @@ def test_bad_synergy_keys_are_named(tripod, values, match):
 def test_a_hand_without_santellos_joints_is_refused():
     with pytest.raises(ValueError, match="Santello rows"):
         with_values(load("tip_pinch_hard"), {"synergies.n_z": 3}).problem()
+
+
+@pytest.mark.parametrize("args, match", [(["--n-z", "15,0"], "--n-z '15,0'"), (["--n-z", "five"], "invalid literal"),
+                                         (["--hybrid", "30"], "--hybrid 30")])
+def test_bad_sweep_arguments_are_named(args, match, capsys):
+    from dmocc.cli import main
+
+    assert main(["synergy-ocp", "tripod_sphere", *args]) == 2
+    assert match in capsys.readouterr().err
+
+
+def test_the_sweep_table_gives_each_row_over_the_independent_ocp():
+    from dmocc.synergy_ocp import SweepRow, table
+
+    rows = [SweepRow("independent", None, None, 4000, 2500, 12000, True, 200, 100.0, {"J1": 1e-5, "J2": 0.1, "J3": 3.0},
+                     "passes", True, "Solve_Succeeded"),
+            SweepRow("n_z = 5", 5, 0, 3500, 2400, 12600, False, 500, 300.0, {"J1": 2e-4, "J2": 4.0, "J3": 120.0},
+                     "FAILS: replay", False, "Maximum_Iterations_Exceeded")]
+    lines = table(rows, "J2").splitlines()
+    assert lines[2].startswith("| independent | 4000 (1.000) |") and "| 100.0 (1.00) |" in lines[2]
+    assert lines[3].startswith("| n_z = 5 | 3500 (0.875) |") and "| 300.0 (3.00) |" in lines[3] and lines[3].endswith("| no |")

@@ -208,8 +208,10 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
             log(f"[level {level}] J2: {coarse.iterations} iterations at level {level - 1}, {j2.status}, "
                 f"{j2.iterations} iterations here")
             first = sol
-            sol = _solve_level(problem, objective, j2, solutions[0], f"level {level - 1}, via J2 at levels {level - 1} "
-                               f"and {level}")
+            # J2's values, not the solution: IPOPT then takes a guess's settings (dmocc.solve_strategy);
+            # with a solution's, the soft tip pinch's J3 left this start for violations of 9e-2
+            sol = _solve_level(problem, objective, j2.variables, solutions[0],
+                               f"level {level - 1}, via J2 at levels {level - 1} and {level}")
             sol.iterations += first.iterations + coarse.iterations + j2.iterations
             sol.solve_time += first.solve_time + coarse.solve_time + j2.solve_time
         if out is not None:

@@ -148,10 +148,12 @@ def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypat
             self.level = level
 
         def solve(self, objective, initial_guess=None, scaling=None, progress=False, options=None):
-            calls.append((self.level, objective, options, getattr(initial_guess, "objective", "interpolated")))
+            origin = getattr(initial_guess, "objective", None) or (initial_guess or {}).get("from", "interpolated")
+            calls.append((self.level, objective, options, origin))
             sol = _Solution(self.level, 1.0, "")
             # J3 is a sum over the manipulation nodes: the same per node at both levels
             sol.objective, sol.objectives = objective, {"J2": 1.0, "J3": float(3 * 2**self.level + 1)}
+            sol.variables = {**sol.variables, "from": objective}  # a solve from these values names them
             if self.level == 1 and objective == "J3" and options is not None:
                 sol.success, sol.status, sol.iterations = False, "Maximum_Iterations_Exceeded", options["max_iter"]
             return sol
@@ -165,7 +167,7 @@ def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypat
             return Problem(self.level)
 
     monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
-    monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": "coarser"})
+    monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": "interpolated"})
     monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
         "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
     solutions, _ = refine_module.refine(Scenario(0), "J3", levels=2, log=lambda line: None)

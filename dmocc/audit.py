@@ -447,7 +447,9 @@ def audit(solution, model=None) -> AuditReport:
     gravity = np.asarray(m.model.gravity, float)
     checks, details = [], {}
 
-    translation = np.array([m.model.pin_model.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic"))
+    from hand_models.loading import PRISMATIC
+
+    translation = np.array([m.model.pin_model.joints[j].shortname() in PRISMATIC
                             for j in range(1, m.model.pin_model.njoints)])
     steps = np.where(translation, 0.0, np.abs(np.diff(m.theta, axis=0)))
     n, j = np.unravel_index(np.argmax(steps), steps.shape)

@@ -175,9 +175,7 @@ class GraspProblem:
         # fingers' joint angles are theta_start + B_z z_n (z_n the amplitudes, summed increments)
         self.synergy_basis, self.synergy_nodes = None, []
         if sc.synergies:
-            basis = SynergyMap(model, sc.synergies["n_z"]).B_z
-            basis[self.arm] = 0.0  # the wrist (a mount, an arm) moves independently
-            self.synergy_basis = basis
+            self.synergy_basis = SynergyMap(model, sc.synergies["n_z"]).B_z  # (its wrist rows are zero)
             self.synergy_nodes = list(range(1, self.nk - sc.synergies["hybrid"] + 1))
         self._build()
         self.build_time = time.perf_counter() - t0
@@ -549,7 +547,6 @@ class GraspProblem:
             first = self.model.joints[0].dofs.start
             for axis, offset in enumerate(self.scenario.task["approach"]):
                 values[first + axis] = values[first + axis] + float(offset)
-
         for name, deg in self.scenario.start.items():
             values[self.joint_index(name)] = float(np.radians(deg))
         for pip, dip, ratio in self._coupled_pairs():

@@ -51,7 +51,7 @@ BUNDLED = {
 SUPPORTED_URDF_JOINTS = ("revolute", "continuous", "prismatic", "fixed", "floating")
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
              "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
-_PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
+PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")  # Pinocchio's
 _MASS_TOL = 1e-12
 _GEOM_TOL = 1e-9
 # The mount of a free root (``mounted=True``): suffix, URDF joint type, axis, limit, effort,
@@ -333,7 +333,7 @@ def _build(model: pin.Model, geometry: pin.GeometryModel, path: Path) -> HandMod
         name = model.joints[j].shortname()
         if name in _REVOLUTE:
             return "revolute"
-        if name in _PRISMATIC:
+        if name in PRISMATIC:
             return "prismatic"
         if name == "JointModelFreeFlyer":
             return "free"

@@ -67,7 +67,8 @@ class SynergyMap:
         self.B_z = np.zeros((model.nu, n_z))
         for row, name in enumerate(ROW_JOINTS):
             self.B_z[dof[name]] = S[row]
-        self.finger_dofs = np.array(sorted(dof[n] for n in names if n != "wrist_free"))
+        root = set(model.moving_joints[0].urdf_joints) | {model.moving_joints[0].name}  # the free wrist (or its mount)
+        self.finger_dofs = np.array(sorted(dof[n] for n in names if n not in root))
 
     def __call__(self, w, z):
         """``u`` (nu) for wrist increments ``w`` (6) and amplitudes ``z`` (n_z); NumPy or CasADi."""

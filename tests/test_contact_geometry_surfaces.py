@@ -88,7 +88,7 @@ def test_the_palm_face_is_a_contact_plane():
         assert local[1] == pytest.approx(-0.014, abs=1e-12)
         assert np.all(np.abs(local) <= np.asarray(box.halfSide) + 1e-12)
         np.testing.assert_allclose(np.asarray(surface.normal(qb, rho), float).ravel(), -placed.rotation[:, 1], atol=1e-12)
-    assert coal.Box is type(box)
+    assert isinstance(box, coal.Box)
 
 
 @pytest.mark.parametrize("bulge", [1e-3, 5e-3])

@@ -86,6 +86,24 @@ class _Solution:
         self.variables = {"theta": np.full((2 * n + 1, 1), theta), "tau": np.zeros((2 * n + 1, 1))}
 
 
+def _stand_in_levels(monkeypatch, refine_module, problem_class) -> type:
+    """``refine`` on stand-in levels: level L's scenario has 3 * 2^L nodes per phase and poses
+    ``problem_class(L)``; every audit passes."""
+
+    class Scenario:
+        def __init__(self, level):
+            self.nodes_reaching = self.nodes_manipulation = 3 * 2**level
+            self.level = level
+
+        def problem(self):
+            return problem_class(self.level)
+
+    monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
+    monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
+        "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
+    return Scenario
+
+
 def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monkeypatch):
     """Level 2 finds an optimum 20 % lower (and 10 deg away) than the one levels 0 and 1 were
     warm-started into: level 1 is solved again from level 2 restricted to its grid, and kept
@@ -111,18 +129,8 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
                 return _Solution(self.level, value, "", theta)
             return _Solution(self.level, first[self.level], "", 0.0 if self.level < 2 else 0.17)
 
-    class Scenario:
-        def __init__(self, level):
-            self.nodes_reaching = self.nodes_manipulation = 3 * 2**level
-            self.level = level
-
-        def problem(self):
-            return Problem(self.level)
-
-    monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
+    Scenario = _stand_in_levels(monkeypatch, refine_module, Problem)
     monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": int(np.log2(sol.info["N_k"] // 3))})
-    monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
-        "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
     monkeypatch.setattr(Problem, "model", None, raising=False)
     solutions, changes = refine_module.refine(Scenario(0), "J2", levels=3, log=lambda line: None)
     assert calls == [(0, "first"), (1, "first"), (2, "first"), (1, "restricted"), (0, "restricted")]
@@ -158,18 +166,8 @@ def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypat
                 sol.success, sol.status, sol.iterations = False, "Maximum_Iterations_Exceeded", options["max_iter"]
             return sol
 
-    class Scenario:
-        def __init__(self, level):
-            self.nodes_reaching = self.nodes_manipulation = 3 * 2**level
-            self.level = level
-
-        def problem(self):
-            return Problem(self.level)
-
-    monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
+    Scenario = _stand_in_levels(monkeypatch, refine_module, Problem)
     monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": "interpolated"})
-    monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
-        "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
     solutions, _ = refine_module.refine(Scenario(0), "J3", levels=2, log=lambda line: None)
     limit = {"max_iter": refine_module.FIRST_ATTEMPT_ITER, "max_wall_time": refine_module.FIRST_ATTEMPT_WALL}
     assert calls == [(0, "J0", None, "interpolated"), (0, "J3", None, "J0"), (1, "J3", limit, "interpolated"),

@@ -34,6 +34,7 @@ def test_the_synergy_nodes_lose_the_fingers_variables_but_the_amplitudes(indepen
     assert independent.program.num_vars - hybrid.program.num_vars == len(nodes) * (21 - 5)
     assert hybrid.program.group_sizes()["joint limits (synergies)"] == len(nodes) * 21
     # the thumb's MCP abduction is no row of Santello's matrix: it stays where it starts
+    assert not hybrid.synergy_basis[hybrid.arm].any()  # the wrist's mount moves independently
     j = hybrid.joint_index("thumb_mcp_abduction")
     assert not hybrid.synergy_basis[j].any()
     np.testing.assert_allclose(hybrid.synergy_basis[hybrid.joint_index("index_pip")],

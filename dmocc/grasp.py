@@ -380,8 +380,9 @@ class GraspProblem:
         full = start is not None
         prog = MathematicalProgram("closure posture")
         span = self.upper - self.lower
-        if self.model.floating_base:  # a mount's limits are no range of motion: the hand's size and a
-            span[self.model.joints[0].dofs] = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]  # radian scale its turns
+        scale = span.copy()  # of the comfort term: a mount's limits are no range of motion, but the
+        if self.model.floating_base:  # hand's size and a radian scale its translations and turns
+            scale[self.model.joints[0].dofs] = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]
         mid = (self.upper + self.lower) / 2
         ref = mid.copy()
         for name, deg in sc.task.get("arm_posture", {}).items():
@@ -399,7 +400,7 @@ class GraspProblem:
                 rows = rows + _elastic_slack(prog, rows.shape[0], "start")
             prog.add_constraint(rows, _CLEARANCE_DEPTH, np.inf, group="digit clearance", label="start posture")
         weights = np.where(self.arm, 0.3, 1.0)
-        prog.add_cost(0.5 * ca.sumsqr(weights * (theta - ref) / span), "comfort")
+        prog.add_cost(0.5 * ca.sumsqr(weights * (theta - ref) / scale), "comfort")
         prog.add_cost(0.5 * ca.sumsqr(self._off_centre(rho_o)), "contacts off their faces' centres")
         if full:
             prog.set_initial_guess(theta, start["theta"])

@@ -656,6 +656,7 @@ class GraspProblem:
         h_p, h = ca.SX.sym("dt_prev"), ca.SX.sym("dt")
         lam = ca.SX.sym("lam", self.n_lam)
         rho, rho_o = ca.SX.sym("rho", self.nc, 3), ca.SX.sym("rho_obj", self.nc, 3)
+        step = ca.SX.sym("landing_step")  # m: the landing rows in its units
         o_obj = ca.SX.sym("o_obj", self.nc, 3) if self.rows == 4 else ca.SX(self.nc, 0)
         qo = ca.SX.sym("qo", 12)
         contact = (lam, rho, rho_o, o_obj, qo)
@@ -684,8 +685,8 @@ class GraspProblem:
                                  [F["final"](q_p, q, P, tau, h, *contact) - damp_end]),
             "contact": ca.Function("hand_contact", [th, qo, rho, rho_o, o_obj], [held_rows]),
             "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
-            "landing": ca.Function("hand_landing", [th_p, th, rho],
-                                   [_per_contact_sumsqr(F["points"](q, rho) - F["points"](q_p, rho), self.nc)]),
+            "landing": ca.Function("hand_landing", [th_p, th, rho, step],
+                                   [_per_contact_sumsqr((F["points"](q, rho) - F["points"](q_p, rho)) / step, self.nc)]),
             "clearance": ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)]),
             "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o], [aligned_rows]),
         }
@@ -842,9 +843,10 @@ class GraspProblem:
         # the digits land on the object: over the last landing_steps reaching steps each contact
         # point moves at most j * landing_step in the j-th step before closure (a deceleration of
         # at most landing_step per step^2 onto the object, instead of a stop within one step while
-        # the support holds the object)
+        # the support holds the object); in units of landing_step, so that the solver's tolerance
+        # is small against the bound
         for j in range(1, min(sc.landing_steps, k) + 1):
-            add_call(E["landing"], -np.inf, (j * sc.landing_step) ** 2, args=(th(k - j), th(k - j + 1), rho),
+            add_call(E["landing"], -np.inf, float(j) ** 2, args=(th(k - j), th(k - j + 1), rho, sc.landing_step),
                      group="landing", label=f"step {k - j}")
         for n in (n for n in range(1, k) if n not in self.synergy_nodes):  # (the synergies couple theirs)
             for pip, dip, ratio in self._coupled_pairs():

@@ -54,8 +54,10 @@ def event_ramps(problem, prog, theta, qo) -> None:
                                 label=f"step {n}")
     for j in range(1, L + 1):
         n = k + S + j - 1
-        prog.add_constraint(ca.sumsqr(qo(n + 1)[0:3] - qo(n)[0:3]), -np.inf, (ramp(j, sc.ramp_substeps) * sc.lift_off_step) ** 2,
-                            group="lift-off", label=f"step {n}")
+        # in units of lift_off_step: in metres the bound, 2.5e-9 m^2 in the first step, is the
+        # solver's tolerance, and the object moved 18-33 % more than the ramp allows
+        prog.add_constraint(ca.sumsqr((qo(n + 1)[0:3] - qo(n)[0:3]) / sc.lift_off_step), -np.inf,
+                            ramp(j, sc.ramp_substeps) ** 2, group="lift-off", label=f"step {n}")
 
 
 def final_object_bounds(problem) -> tuple[list[float], list[float]]:

@@ -25,8 +25,8 @@ from dmocc.lagrangian import hand_mechanics, object_mechanics
 from dmocc.simulate import StepConvergenceError, Trajectory, simulate
 from dmocc.program import MathematicalProgram
 from dmocc import scenario as scenarios
-from dmocc import objectives
-from dmocc.grasp import GraspProblem
+from dmocc.ocp import objectives
+from dmocc.ocp.problem import GraspProblem
 from dmocc.solution import GraspSolution
 from dmocc.study import run_study
 from dmocc.viewer import export_html, view

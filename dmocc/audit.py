@@ -197,11 +197,11 @@ def _hand_and_bounds(solution) -> tuple[str, np.ndarray]:
     except FileNotFoundError as err:
         raise ValueError(f"solution of {solution.scenario!r} records neither its hand nor its torque bounds, and "
                          f"no bundled scenario has that name ({err})") from None
-    from dmocc.grasp import _hand_source, joint_torque_bounds
+    from dmocc.ocp.problem import hand_source, joint_torque_bounds
     from hand_models import load_hand
     from hand_models.description import load_description
 
-    hand = info.get("hand", _hand_source(sc))
+    hand = info.get("hand", hand_source(sc))
     return hand, joint_torque_bounds(sc, load_description(load_hand(hand, mounted=True)), info["joint_names"])
 
 
@@ -310,7 +310,7 @@ def inverse_dynamics_errors(m: _Motion) -> tuple[np.ndarray, np.ndarray, np.ndar
 
     At the closure node the contact force counts with ``(h_m / 2) / h_avg``: the trapezoidal
     rule takes it over the half step of manipulation (zero in solutions whose contacts close
-    at zero force, ``dmocc.grasp``)."""
+    at zero force, ``dmocc.ocp.transcription``)."""
     model = m.model.pin_model
     data = model.createData()
     spline = _Spline(m)

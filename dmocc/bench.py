@@ -200,7 +200,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
     ``dmocc --compile bench grasp`` the kernels (constraints and derivatives) are compiled (and cached) first."""
     from dmocc.audit import audit
     from dmocc.compiled import compiler
-    from dmocc.objectives import THESIS
+    from dmocc.ocp.objectives import THESIS
     from dmocc.scenario import available, load
 
     where = "compiled with " + compiler() if compiler() else "CasADi virtual machine"

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dmocc.objectives import THESIS
+from dmocc.ocp.objectives import THESIS
 from dmocc.solution import writable_directory
 
 

@@ -75,6 +75,18 @@ def make_contact(model, obj, q: np.ndarray, q_obj: np.ndarray, body: str, rho_di
     return Contact(body, kind, tuple(map(float, rho_digit)), tuple(map(float, rho_obj)), face, t_dig, o_obj)
 
 
+def coincidence_rows(x_digit, obj, q_obj, rho_object):
+    """The hard contact's rows (eq. 3.15): the digit point ``x_digit`` (world) minus the object
+    point of coefficients ``rho_object`` in configuration ``q_obj``."""
+    return x_digit - obj.point(q_obj, rho_object)
+
+
+def director_vector(q_body, coefficients):
+    """The vector ``c1 d1 + c2 d2 + c3 d3`` fixed in a body (its directors ``d_i`` in
+    ``q_body[3:12]``): the soft contact's tangents ``t`` and ``o`` of eq. 3.19."""
+    return coefficients[0] * q_body[3:6] + coefficients[1] * q_body[6:9] + coefficients[2] * q_body[9:12]
+
+
 def contact_constraints(model, obj, contacts) -> ca.Function:
     """``g_C(q, q_O)`` stacked over ``contacts`` (eq. 3.21), a CasADi function."""
     q, qo = ca.SX.sym("q", model.nq), ca.SX.sym("q_obj", 12)
@@ -85,10 +97,8 @@ def contact_constraints(model, obj, contacts) -> ca.Function:
         if c.kind == "pwof":
             rows.append(obj.gap(qo, x, c.face))
             continue
-        rows.append(x - obj.point(qo, ca.DM(c.rho_object)))
+        rows.append(coincidence_rows(x, obj, qo, ca.DM(c.rho_object)))
         if c.kind == "soft":
-            t = c.t_digit[0] * qb[3:6] + c.t_digit[1] * qb[6:9] + c.t_digit[2] * qb[9:12]
-            o = c.o_object[0] * qo[3:6] + c.o_object[1] * qo[6:9] + c.o_object[2] * qo[9:12]
-            rows.append(ca.dot(t, o))
+            rows.append(ca.dot(director_vector(qb, c.t_digit), director_vector(qo, c.o_object)))
     g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
     return ca.Function("g_C", [q, qo], [g], ["q", "q_obj"], ["g_C"])

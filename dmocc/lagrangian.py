@@ -60,6 +60,17 @@ def damping_velocity(theta_prev, theta, theta_next, dt_prev, dt):
     return (0.5 + e) * (theta_next - theta) / dt + (0.5 - e) * (theta - theta_prev) / dt_prev
 
 
+def midpoint_gradients(M, step, dt, grad_v):
+    """``(D2 Ld(q0, q1), D1 Ld(q0, q1))`` of the midpoint discrete Lagrangian (eq. 4.15) with a
+    constant mass matrix ``M``, for the step ``step = q1 - q0`` of length ``dt`` and the
+    potential's gradient ``grad_v`` at the step's midpoint:
+    ``D2 Ld = M step / dt - dt / 2 grad V`` and ``D1 Ld = -M step / dt - dt / 2 grad V``.
+    The one written-out form of these gradients: the increments form below and the grasping
+    OCP's DEL rows (``dmocc.ocp.node_terms``) use it; ``D1Ld`` and ``D2Ld`` are CasADi's
+    gradients of ``Ld`` itself (``tests/test_integrator.py`` checks the two agree)."""
+    return M @ step / dt - dt / 2 * grad_v, -(M @ step) / dt - dt / 2 * grad_v
+
+
 def _check_split(force_split: str) -> None:
     if force_split not in FORCE_SPLITS:
         raise ValueError(f"force_split must be one of {FORCE_SPLITS}, not {force_split!r}")
@@ -162,8 +173,8 @@ def _build(n: int, nu: int, M: np.ndarray, V: ca.Function, P: ca.Function, Bt: c
     # D1 Ld(q, q + dq) = -M dq/dt - dt/2 grad V(q + dq/2).
     qs, dqa, dqb = ca.SX.sym("q", n), ca.SX.sym("dq_prev", n), ca.SX.sym("dq_next", n)
     grad_v = ca.Function("grad_V", [qs], [ca.gradient(V(qs), qs)])
-    d2_inc = Mdm @ dqa / dt_prev - dt_prev / 2 * grad_v(qs - dqa / 2)
-    d1_inc = -(Mdm @ dqb) / dt - dt / 2 * grad_v(qs + dqb / 2)
+    d2_inc = midpoint_gradients(Mdm, dqa, dt_prev, grad_v(qs - dqa / 2))[0]
+    d1_inc = midpoint_gradients(Mdm, dqb, dt, grad_v(qs + dqb / 2))[1]
     ps = P(qs)
     r_inc = ps.T @ (d2_inc + d1_inc + f_plus(qs, tau_a, dt_prev) + f_minus(qs, tau_b))
     del_inc = ca.Function("del_residual_increments", [dqa, qs, dqb, tau_a, tau_b, dt_prev, dt], [r_inc],

@@ -201,7 +201,7 @@ def _object_coordinates(problem, c: int, rho) -> tuple[float, float]:
     from hand_models.objects import BOX_FACES, Box
 
     if isinstance(problem.obj, Box):
-        k, _ = BOX_FACES[problem.faces[c]]
+        k, _ = BOX_FACES[problem.geometry.faces[c]]
         a, b = [i for i in range(3) if i != k]
         return rho[a] * 1e3, rho[b] * 1e3
     return rho[2] * 1e3, float(np.degrees(np.arctan2(rho[1], rho[0])))

@@ -8,7 +8,7 @@ rescaled so that every level poses the same continuous problem, for ``f = 2^leve
 rotation per step (a velocity bound) by ``1 / f``, its change (an acceleration bound) by
 ``1 / f^2``, the jerk bound by ``1 / f^3``, the landing bound (a deceleration) by ``1 / f^2``
 over ``f`` times the steps, the event ramps over ``f`` times the steps of the same smooth
-speed bound (``ramp_substeps``; ``dmocc.task_terms.ramp``), the support steps by ``f``, and the smoothing's weights per step
+speed bound (``ramp_substeps``; ``dmocc.ocp.task_terms.ramp``), the support steps by ``f``, and the smoothing's weights per step
 (its curvature part by ``f^2``, its start part by ``1 / f``). Every level minimises the weighted sum
 level 0 minimised: its objective and smoothing terms keep level 0's scaling (otherwise scaled
 by their values at each level's start, they weighed the smoothing against J2 up to twice as
@@ -53,7 +53,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
-from dmocc import objectives
+from dmocc.ocp import objectives
 from dmocc.scenario import Scenario, with_values
 
 # iterations and wall time (s) of a level's first attempt from the interpolated start before the
@@ -208,7 +208,7 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
             log(f"[level {level}] J2: {coarse.iterations} iterations at level {level - 1}, {j2.status}, "
                 f"{j2.iterations} iterations here")
             first = sol
-            # J2's values, not the solution: IPOPT then takes a guess's settings (dmocc.solve_strategy);
+            # J2's values, not the solution: IPOPT then takes a guess's settings (dmocc.ocp.solve_strategy);
             # with a solution's, the soft tip pinch's J3 left this start for violations of 9e-2
             sol = _solve_level(problem, objective, j2.variables, solutions[0],
                                f"level {level - 1}, via J2 at levels {level - 1} and {level}")

@@ -6,7 +6,7 @@ hand model, the object (shape, size, mass, where it is), the contacts (which
 digit, which area of it, which object face), the time grid, bounds, friction,
 the path constraints of thesis 4.4.2 and the task (lift, turn, move).
 ``load(name_or_path)`` returns a :class:`Scenario`; ``Scenario.problem()``
-builds the optimal control problem (:class:`dmocc.grasp.GraspProblem`).
+builds the optimal control problem (:class:`dmocc.ocp.problem.GraspProblem`).
 """
 
 from __future__ import annotations
@@ -54,13 +54,13 @@ SUPPORT_STEPS = 9
 # closure node). 0.22 mm at the default 16.7 ms steps: 1.3 cm/s onto the object (assumed)
 LANDING_STEP = 0.5e-3 * (2.0 / 3.0) ** 2
 LANDING_STEPS = 4
-# The hand at rest at its events (``dmocc.task_terms.event_ramps``): over RAMP_STEPS
+# The hand at rest at its events (``dmocc.ocp.task_terms.event_ramps``): over RAMP_STEPS
 # steps after the start and the lift-off and before the closure and the end, the j-th step from
 # the event turns every joint by at most j^2 RAMP_STEP deg (0.32 deg, 0.33 rad/s, in the fourth)
 # and moves the object by at most j^2 LIFT_OFF_STEP m at the lift-off (0.8 mm, 5 cm/s, in the
 # fourth); assumed, the smallest that removed the velocity kinks at the events (RNEA max
 # 0.13-0.21 of a torque range there without them). The j^2 are the integrals over the steps of
-# a speed bound that grows smoothly from the event (``dmocc.task_terms.ramp``); ``ramp_substeps``
+# a speed bound that grows smoothly from the event (``dmocc.ocp.task_terms.ramp``); ``ramp_substeps``
 # (default 1) integrates it over that many steps per default step (``dmocc refine``). Measured
 # against it (2026-12-19): with a speed bound growing as t^2 from rest (each step 1/3, 7/3, 19/3,
 # 37/3 times ramp_step) the start's torque was 0.100-0.109 of a thumb or wrist torque range off
@@ -69,7 +69,7 @@ LANDING_STEPS = 4
 RAMP_STEPS = 4
 RAMP_STEP = 0.02
 LIFT_OFF_STEP = 0.05e-3
-# Two parts of the torque smoothing (``dmocc.grasp``), weights per step, measured with joint
+# Two parts of the torque smoothing (``dmocc.ocp.transcription``), weights per step, measured with joint
 # damping at 30 + 30 nodes (the palmar pinch's J0 and J2): the torques' second differences
 # weighted CURVATURE_WEIGHT times their rate (without: torque oscillation 0.12-0.13 of the
 # forearm's range, RNEA max 0.13; weight 10: 0.09 and 0.09; 100: 0.07 and 0.07), and the start
@@ -174,7 +174,7 @@ class Scenario:
 
     def problem(self, **kwargs):
         """The grasping optimal control problem of this scenario."""
-        from dmocc.grasp import GraspProblem
+        from dmocc.ocp.problem import GraspProblem
 
         return GraspProblem(self, **kwargs)
 

@@ -32,11 +32,11 @@ from hand_models.schema import (Finite, HandDescriptionFile, HandParameters, Nam
                                 SchemaError, ThumbModelsFile, Vector3, reference, schema_errors)
 from hand_models.schema import Table as _Table
 
-from dmocc.objectives import THESIS
+from dmocc.ocp.objectives import THESIS
 
 Angle = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)]  # deg
 NodeCount = Annotated[int, Field(strict=True, ge=2)]
-OBJECTIVE_NAMES = THESIS  # study files name the thesis' objectives (dmocc.objectives)
+OBJECTIVE_NAMES = THESIS  # study files name the thesis' objectives (dmocc.ocp.objectives)
 
 
 def _nonzero(v: list[float] | None, key: str) -> None:

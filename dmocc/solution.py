@@ -84,10 +84,10 @@ class GraspSolution:
                     "contact_model": problem.scenario.contact_model,
                     "N_k": problem.nk, "N_m": problem.nm, "n_c": problem.nc,
                     "contacts": [c.body for c in problem.scenario.contacts],
-                    "object": dict(problem.scenario.object), "faces": list(problem.faces),
+                    "object": dict(problem.scenario.object), "faces": list(problem.geometry.faces),
                     "friction": problem.scenario.friction,
                     "torsional_friction": problem.scenario.torsional_friction,
-                    "edge_margins": list(problem.edge_margins),
+                    "edge_margins": list(problem.geometry.edge_margins),
                     "joint_names": problem.joint_names, "problem_size": problem.problem_size(),
                     "build_time": problem.build_time, "versions": _versions()}
         return sol
@@ -239,7 +239,7 @@ def derive(problem, values: dict) -> dict[str, np.ndarray]:
     for j in range(nm + 1):
         for c in range(problem.nc):
             f = lam[j, rows * c:rows * c + 3]
-            n_obj = problem.obj.contact_frame(q_obj[nk + j], values["rho_obj"][c], problem.faces[c])[:, 0]
+            n_obj = problem.obj.contact_frame(q_obj[nk + j], values["rho_obj"][c], problem.geometry.faces[c])[:, 0]
             forces[j, c] = f
             normal[j, c] = f @ n_obj
     obj_step, joint_step = step_rotations(q_obj, theta)

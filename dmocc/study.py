@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from dmocc import objectives
+from dmocc.ocp import objectives
 from dmocc.scenario import Scenario, load
 from dmocc.audit import audit, audit_table
 

@@ -7,7 +7,7 @@ synergy nodes are ``theta_start + B_z z_n`` (eq. 6.2-6.3 summed over the steps; 
 first ``n_z`` columns of Santello's matrix, :class:`synergies.santello.SynergyMap`), the wrist
 (the mount) and the torques stay independent, and the manipulation phase moves every joint;
 ``hybrid = K`` frees the fingers for the last ``K`` reaching nodes before closure (eq. 6.9).
-The joint angles the amplitudes set are not variables of the program (``GraspProblem._joint_angles``).
+The joint angles the amplitudes set are not variables of the program (``dmocc.ocp.joint_angles``).
 
 ``sweep(scenario, [15, 10, 5, 3, 2], hybrid=K, objective=...)`` solves the independent OCP
 (J0 from the kinematic guess, then ``objective`` from it), then the synergy OCP for each

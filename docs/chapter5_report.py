@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from dmocc.objectives import THESIS as OBJECTIVES
+from dmocc.ocp.objectives import THESIS as OBJECTIVES
 
 SCENARIOS = ("tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch")  # the thesis' order
 

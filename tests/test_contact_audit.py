@@ -72,7 +72,7 @@ def test_soft_contact_quality_uses_the_textbook_soft_finger(solved_j0):
     problem, sol = solved_j0("tip_pinch_soft")
     v, qo = sol.variables, problem.q_obj_start
     points = np.array([problem.obj.point(qo, v["rho_obj"][c]) for c in range(problem.nc)])
-    normals = -np.array([problem.obj.contact_frame(qo, v["rho_obj"][c], problem.faces[c])[:, 0]
+    normals = -np.array([problem.obj.contact_frame(qo, v["rho_obj"][c], problem.geometry.faces[c])[:, 0]
                          for c in range(problem.nc)])
     normals /= np.linalg.norm(normals, axis=1)[:, None]  # unit to the solver's tolerance only (7e-9 off)
     textbook = grasp_matrix_from_contacts(points, normals, qo[:3], "soft")

@@ -11,7 +11,7 @@ from dmocc.lagrangian import hand_mechanics
 from dmocc.scenario import load
 from dmocc.simulate import simulate
 from dmocc.solution import GraspSolution
-from dmocc.solve_strategy import multipliers_for
+from dmocc.ocp.solve_strategy import multipliers_for
 
 
 @pytest.fixture(scope="module")
@@ -260,9 +260,9 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
     qo = problem.q_obj_start + rigid_body_null_space(ca.DM(problem.q_obj_start)) @ xi
     rho, rho_o = ca.DM(c["rho"]), ca.DM(c["rho_obj"])
     q = problem.model.Phi(theta)
-    full = problem._contact_rows(q, qo, rho, rho_o, ca.DM(problem.nc, 0))
-    held = problem._contact_rows(q, qo, rho, rho_o, ca.DM(problem.nc, 0), held=True)
-    aligned = problem._alignment_rows(q, qo, rho, rho_o)
+    full = problem.geometry.contact_rows(q, qo, rho, rho_o, ca.DM(problem.nc, 0))
+    held = problem.geometry.contact_rows(q, qo, rho, rho_o, ca.DM(problem.nc, 0), held=True)
+    aligned = problem.geometry.alignment_rows(q, qo, rho, rho_o)
     assert held.shape[0] == 3 * problem.nc - 2 * shared
     assert aligned.shape[0] == 2 * (problem.nc - shared)
     at = dict(theta=c["theta"], xi=np.zeros(6))

@@ -8,7 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from dmocc.contacts import contact_constraints, make_contact
-from dmocc.lagrangian import hand_mechanics
+from dmocc.lagrangian import hand_mechanics, midpoint_gradients
+from dmocc.ocp.node_terms import potential_gradient
 from dmocc.simulate import StepConvergenceError, simulate
 from hand_models import Cylinder, load_hand
 from hand_models.loading import example_robot_data_dir
@@ -174,6 +175,10 @@ def test_del_residual_is_the_derivative_of_the_discrete_action(models, rng):
     e = np.zeros(model.nq)
     e[k] = 1e-7
     assert d1[k] == pytest.approx((float(mech.Ld(q0 + e, q1, dt)) - float(mech.Ld(q0 - e, q1, dt))) / 2e-7, rel=1e-5)
+    # the written-out gradients (the OCP's DEL rows) are CasADi's gradients of Ld
+    d2_out, d1_out = midpoint_gradients(model.M, q1 - q0, dt, potential_gradient(model))
+    np.testing.assert_allclose(np.ravel(d1_out), d1, rtol=1e-12, atol=1e-12 * np.max(np.abs(d1)))
+    np.testing.assert_allclose(np.ravel(d2_out), np.ravel(mech.D2Ld(q0, q1, dt)), rtol=1e-12, atol=1e-12 * np.max(np.abs(d1)))
 
 
 def test_torques_enter_as_discrete_forces(models, rng):

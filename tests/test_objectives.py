@@ -1,11 +1,11 @@
-"""The objective registry (dmocc.objectives): the thesis' five in the weight order, and a user
+"""The objective registry (dmocc.ocp.objectives): the thesis' five in the weight order, and a user
 objective that is one function and its registration, solved for like the thesis' ones."""
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from dmocc import objectives
+from dmocc.ocp import objectives
 from dmocc.scenario import load
 
 

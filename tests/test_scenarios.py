@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dmocc.audit import audit
-from dmocc.objectives import THESIS as OBJECTIVES
+from dmocc.ocp.objectives import THESIS as OBJECTIVES
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
@@ -25,7 +25,7 @@ def test_the_tripod_reaches_with_the_whole_hand_held_by_its_mount():
     assert (problem.damping[:6] > 0).all()
     np.testing.assert_allclose(problem.theta_start[:3] - problem.closure["theta"][:3], [0.0, 0.0, 0.05], atol=1e-12)
     np.testing.assert_allclose(problem.theta_start[3:6], problem.closure["theta"][3:6], atol=1e-12)
-    assert [s.kind for s in problem.surfaces] == ["cylinder"] * 3 and problem.n_lam == 9
+    assert [s.kind for s in problem.geometry.surfaces] == ["cylinder"] * 3 and problem.n_lam == 9
 
 
 def test_the_power_grasp_touches_with_the_palms_face():
@@ -33,14 +33,14 @@ def test_the_power_grasp_touches_with_the_palms_face():
     that contact point on the face's plane, within the face, its normal against the
     cylinder's side (the object's normal there, opposite); six contacts, 18 force rows."""
     problem = load("power_cylinder").problem()
-    palm = problem.surfaces[0]
+    palm = problem.geometry.surfaces[0]
     assert palm.kind == "box" and problem.n_lam == 18
     rho = problem.closure["rho"][0]
     assert abs(float(palm.surface_row(rho))) < 1e-9
     assert np.all(rho >= np.asarray(palm.lower) - 1e-12) and np.all(rho <= np.asarray(palm.upper) + 1e-12)
     q = problem.model.director_q(problem.closure["theta"])
-    x, n, _ = problem._digit(q, 0, rho)
-    n_obj = problem.obj.contact_frame(problem.q_obj_start, problem.closure["rho_obj"][0], problem.faces[0])[:, 0]
+    x, n, _ = problem.geometry.digit(q, 0, rho)
+    n_obj = problem.obj.contact_frame(problem.q_obj_start, problem.closure["rho_obj"][0], problem.geometry.faces[0])[:, 0]
     assert float(np.asarray(n, float).ravel() @ np.asarray(n_obj, float).ravel()) < -1 + 1e-8
 
 
@@ -49,14 +49,14 @@ def test_the_allegro_pinch_touches_with_its_fingertip_spheres():
     sphere surfaces from the URDF's collision geometry, and a kinematic closure posture with
     the contact points on the spheres and the digit normals against the object's faces."""
     problem = load("allegro_pinch").problem()
-    assert [s.kind for s in problem.surfaces] == ["sphere", "sphere"]
-    assert [s.radius for s in problem.surfaces] == [0.012, 0.012]
+    assert [s.kind for s in problem.geometry.surfaces] == ["sphere", "sphere"]
+    assert [s.radius for s in problem.geometry.surfaces] == [0.012, 0.012]
     assert problem.contact_roles == ["finger", "thumb"]  # link_15.0 is moved by a joint of the thumb group
     rho = problem.closure["rho"]
-    for c, surface in enumerate(problem.surfaces):
+    for c, surface in enumerate(problem.geometry.surfaces):
         assert abs(np.linalg.norm(rho[c] - np.asarray(surface.centre)) - surface.radius) < 1e-8
     q = problem.model.director_q(problem.closure["theta"])
-    normals = [np.asarray(problem._digit(q, c, rho[c])[1], float).ravel() for c in range(2)]
+    normals = [np.asarray(problem.geometry.digit(q, c, rho[c])[1], float).ravel() for c in range(2)]
     assert normals[0] @ [0, 0, 1.0] < -0.86 and normals[1] @ [0, 0, 1.0] > 0.86  # onto the top, the bottom face
 
 

@@ -5,6 +5,7 @@ synergies, with fewer variables; guesses and solutions pass through it exactly."
 import numpy as np
 import pytest
 
+from dmocc.ocp.joint_angles import synergy_mask
 from dmocc.scenario import load, with_values
 from dmocc.schema import SchemaError
 from synergies.santello import santello_matrix
@@ -56,7 +57,7 @@ def test_joint_angles_of_the_synergy_subspace_pass_through_exactly(hybrid):
     off = guess["theta"].copy()
     off[hybrid.synergy_nodes[3], fingers] += 0.05  # not in the subspace
     back = hybrid.full_values(hybrid.program.unpack(hybrid.pack({**guess, "theta": off})))["theta"]
-    free = ~hybrid._synergy_mask()
+    free = ~synergy_mask(hybrid)
     np.testing.assert_array_equal(back[free], off[free])
     assert np.abs(back - off).max() > 1e-3
 

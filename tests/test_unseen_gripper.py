@@ -5,7 +5,7 @@ ball. The OCP needs nothing but the two files (and the scenario)."""
 import numpy as np
 import pytest
 
-from dmocc.initial_guess import manipulation_arm_motion
+from dmocc.ocp.initial_guess import manipulation_arm_motion
 from dmocc.scenario import load
 
 CYLINDER = """
@@ -129,9 +129,9 @@ def test_an_unseen_gripper_builds_from_its_two_files(gripper_problem):
     p = gripper_problem
     assert p.joint_names == ["lift", "left_base", "left_middle", "right_base", "right_middle"]
     assert list(p.arm) == [True, False, False, False, False]
-    assert [s.kind for s in p.surfaces] == ["sphere", "sphere"] and p.contact_roles == ["finger", "thumb"]
+    assert [s.kind for s in p.geometry.surfaces] == ["sphere", "sphere"] and p.contact_roles == ["finger", "thumb"]
     q = p.model.director_q(p.closure["theta"])
-    normals = [np.asarray(p._digit(q, c, p.closure["rho"][c])[1], float).ravel() for c in range(2)]
+    normals = [np.asarray(p.geometry.digit(q, c, p.closure["rho"][c])[1], float).ravel() for c in range(2)]
     assert normals[0] @ normals[1] < np.cos(np.radians(140.0)) + 1e-9
     assert manipulation_arm_motion(p)[0] > 0  # the guess lifts the carriage
 
@@ -150,8 +150,9 @@ def test_the_planar_grippers_redundant_contact_row_is_left_out(gripper_problem):
     theta, xi = ca.SX.sym("theta", p.model.nu), ca.SX.sym("xi", 6)
     qo = p.q_obj_start + rigid_body_null_space(ca.DM(p.q_obj_start)) @ xi
     q, rho, rho_o = p.model.Phi(theta), ca.DM(c["rho"]), ca.DM(c["rho_obj"])
-    rows = ca.vertcat(p._contact_rows(q, qo, rho, rho_o, ca.DM(2, 0), held=True), p._alignment_rows(q, qo, rho, rho_o))
-    keep_contact, keep_alignment = p._independent_held_rows()
+    g = p.geometry
+    rows = ca.vertcat(g.contact_rows(q, qo, rho, rho_o, ca.DM(2, 0), held=True), g.alignment_rows(q, qo, rho, rho_o))
+    keep_contact, keep_alignment = p.geometry.independent_held_rows(p.closure, p.q_obj_start)
     kept = rows[keep_contact + [6 + i for i in keep_alignment]]
     for r, (n_rows, rank) in ((rows, (10, 9)), (kept, (9, 9))):
         jac = np.asarray(ca.Function("j", [theta, xi], [ca.jacobian(r, ca.vertcat(theta, xi))])(c["theta"], np.zeros(6)))

@@ -8,7 +8,7 @@ building the problem again; the CLI, the schemas, studies and reports take the n
 here. A new objective is one function and its registration, before the problems that use it
 are built::
 
-    from dmocc.objectives import register
+    from dmocc.ocp.objectives import register
 
     @register("J5", "squared final joint speed (rad^2 s^-2)")
     def final_joint_speed(t):

@@ -29,7 +29,7 @@ def quality_at_closure(problem, solution) -> dict[str, float]:
     qo = problem.q_obj_start
     rho_o = np.asarray(v["rho_obj"], float).reshape(problem.nc, 3)
     points = np.array([problem.obj.point(qo, rho_o[c]) for c in range(problem.nc)])
-    normals = -np.array([np.asarray(problem.obj.contact_frame(qo, rho_o[c], problem.faces[c]), float)[:, 0]
+    normals = -np.array([np.asarray(problem.obj.contact_frame(qo, rho_o[c], problem.geometry.faces[c]), float)[:, 0]
                          for c in range(problem.nc)])  # inward: the direction the digits push
     if problem.rows == 4:
         # the soft finger's spin about the contact normal (SynGrasp's soft finger), not about

@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from dmocc import objectives
+from dmocc.ocp import objectives
 from dmocc.program import GuessMismatch
 
 # Weight of each of the two smoothing terms (the torque rate of every joint over its torque
@@ -48,7 +48,7 @@ SMOOTHING = 1e-1
 # most 795 iterations) but took 90 s for the 16 against 134 s, and 6 of them over 5 s against
 # 3; as the retry it solves the lateral pinch's J4 in 512 iterations, where the adaptive rule
 # crawls past 3000 (and IPOPT's default settings, the retry before, took 2788). Since the
-# contact-point bounds that touch the digit cylinders went (``_contact_point_variables``), the
+# contact-point bounds that touch the digit cylinders went (``GraspGeometry.contact_point_variables``), the
 # adaptive first attempt solves all 16 warm starts, at most 400 iterations (lateral J4; 1869
 # for the four studies with their J0s); the monotone barrier from mu = 1e-3 as the first
 # attempt took 2381 (lateral J4 193, the tip pinches' J4s 425 and 468 against 46 and 83).
@@ -87,7 +87,7 @@ _FROM_OPTIMUM_MAX_ITER = 150
 
 def solve(problem, objective: str = "J0", initial_guess=None, solver: str = "ipopt", options: dict | None = None,
           verbose: bool = False, progress: bool = False, scaling=None):
-    """``problem.solve(...)`` (:meth:`dmocc.grasp.GraspProblem.solve`, which documents it)."""
+    """``problem.solve(...)`` (:meth:`dmocc.ocp.problem.GraspProblem.solve`, which documents it)."""
     from dmocc.solution import GraspSolution  # the result layer reads the problem: imported at call time
 
     given = objectives.weights(objective, problem.objective_names)
@@ -198,7 +198,7 @@ def scaling_of(problem, given: np.ndarray, solution) -> tuple[np.ndarray, np.nda
         raise ValueError(f"scaling: the solution minimised the weights {np.ravel(mult['weights']).tolist()} "
                          f"over {', '.join(problem.objective_names)}, not {np.ravel(given).tolist()}")
     w = np.array(mult["scaled_weights"], float)
-    for i, per_node in enumerate(problem._per_node):  # sums over the manipulation nodes
+    for i, per_node in enumerate(problem.per_node):  # sums over the manipulation nodes
         if per_node:
             w[i] *= (int(solution.info["N_m"]) + 1) / (problem.nm + 1)
     return w, np.ravel(np.asarray(mult["smoothing"], float)).copy()

@@ -53,7 +53,7 @@ def kinematic_guess(problem) -> dict[str, np.ndarray]:
     for j in range(1, nm + 1):  # zero at the closure node, rising while the support holds the object
         qo = q_obj[j - 1]
         for c in range(problem.nc):
-            n_obj = problem.obj.contact_frame(qo, problem.closure["rho_obj"][c], problem.faces[c])[:, 0]
+            n_obj = problem.obj.contact_frame(qo, problem.closure["rho_obj"][c], problem.geometry.faces[c])[:, 0]
             lam[j, problem.rows * c:problem.rows * c + 3] = min(j / problem.support, 1.0) * (weight - squeeze * n_obj)
     guess = {"theta": theta, "tau": tau, "T": np.full(2, problem.scenario.duration_initial), "q_obj": q_obj,
              "lam": lam, "rho": problem.closure["rho"], "rho_obj": problem.closure["rho_obj"]}
@@ -61,11 +61,13 @@ def kinematic_guess(problem) -> dict[str, np.ndarray]:
         q = model.director_q(th_g)
         o = np.zeros((problem.nc, 3))
         for c in range(problem.nc):
-            _, _, qb = problem._digit(q, c, problem.closure["rho"][c])
-            n_obj = problem.obj.contact_frame(problem.q_obj_start, problem.closure["rho_obj"][c], problem.faces[c])[:, 0]
+            _, _, qb = problem.geometry.digit(q, c, problem.closure["rho"][c])
+            n_obj = problem.obj.contact_frame(problem.q_obj_start, problem.closure["rho_obj"][c],
+                                              problem.geometry.faces[c])[:, 0]
             o[c] = problem.obj_rotation.T @ np.cross(np.asarray(qb[9:12]).ravel(), n_obj)
         guess["o_obj"] = o
     return guess
+
 
 def palm_joint(problem) -> int:
     """The Pinocchio joint that moves the palm: that of the body the first digit's first
@@ -78,6 +80,7 @@ def palm_joint(problem) -> int:
     while joint != 0 and joint not in bodies:
         joint = pm.parents[joint]
     return int(joint)
+
 
 def manipulation_arm_motion(problem) -> np.ndarray:
     """Joint-angle change of the arm that performs the task with a rigid grasp

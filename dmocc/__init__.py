@@ -9,7 +9,7 @@ Optimal control (thesis 4.4-5)
     GraspProblem, GraspSolution    -- the hybrid grasping OCP and its saved solution
     objectives.register            -- J0-J4 and user objectives, one registry
     refine.refine                  -- the same grasp at N, 2N, 4N nodes per phase
-    scenarios.load, run_study      -- bundled scenarios; J0..J4 studies with tables and figures
+    scenarios.load, run_study      -- bundled scenarios; J0..J4 studies with tables (figures: plots.study_figures)
 Seeing results
     view, export_html              -- meshcat viewer on loopback; self-contained HTML animation
 Checks and benchmarks

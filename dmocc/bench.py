@@ -201,6 +201,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
     from dmocc.audit import audit
     from dmocc.compiled import compiler
     from dmocc.ocp.objectives import THESIS
+    from dmocc.ocp.problem import GraspProblem
     from dmocc.scenario import available, load
 
     where = "compiled with " + compiler() if compiler() else "CasADi virtual machine"
@@ -211,7 +212,7 @@ def grasp(scenarios=None, repeats: int = 1, sqp: bool = True, out_dir: str | Pat
     t_all = time.perf_counter()
     for name in scenarios:
         t0 = time.perf_counter()
-        problem = load(name).problem()
+        problem = GraspProblem(load(name))
         build = problem.build_time
         entry = {"problem_build_s": build, "size": problem.problem_size(), "ipopt": {}}
         base = None
@@ -496,6 +497,7 @@ def derivatives(scenario: str = "tip_pinch_hard", evaluations: int = 20, out_dir
     import os
     import shutil
 
+    from dmocc.ocp.problem import GraspProblem
     from dmocc.scenario import load
 
     variants = [("inlined SX graph", False, "0"), ("kept calls, virtual machine", True, "0")]
@@ -506,7 +508,7 @@ def derivatives(scenario: str = "tip_pinch_hard", evaluations: int = 20, out_dir
     try:
         for label, keep, compile_flag in variants:
             os.environ["DMOCC_COMPILE"] = compile_flag
-            problem = load(scenario).problem(keep_calls=keep)
+            problem = GraspProblem(load(scenario), keep_calls=keep)
             prog = problem.program
             build = prog.prepare("ipopt")
             x0 = problem.pack(problem.default_initial_guess())

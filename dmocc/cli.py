@@ -143,6 +143,7 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _solve(args: argparse.Namespace) -> int:
+    from dmocc.ocp.problem import GraspProblem
     from dmocc.scenario import load
     from dmocc.solution import GraspSolution
 
@@ -159,7 +160,7 @@ def _solve(args: argparse.Namespace) -> int:
         return 2
     print(f"building the optimal control problem of {scenario.name} ...", file=sys.stderr, flush=True)
     try:
-        problem = scenario.problem()
+        problem = GraspProblem(scenario)
     except (OSError, ValueError) as err:  # e.g. a URDF without its hand description
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
@@ -193,6 +194,7 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
+    from dmocc.plots import study_figures
     from dmocc.scenario import load
     from dmocc.study import run_study
 
@@ -200,7 +202,7 @@ def _study(args: argparse.Namespace) -> int:
         scenario = load(args.scenario).with_grid(args.grid)
         writable_directory(args.out)
         tables = run_study(scenario, args.out, solver=args.solver, verbose=args.verbose,
-                           progress=not (args.quiet or args.verbose))
+                           figures=study_figures, progress=not (args.quiet or args.verbose))
     except (OSError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
@@ -391,9 +393,19 @@ def _synergies(args: argparse.Namespace) -> int:
     if args.radius is not None and not args.radius > 0:
         print(f"dmocc: --radius must be a positive length in m, got {args.radius}", file=sys.stderr)
         return 2
-    run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, html=not args.no_html,
-              reference=not args.no_reference, hybrid=not args.no_hybrid, start=args.start, radius=args.radius)
+    swept = run_sweep(args.grasp, args.out, nodes=args.nodes, n_z_values=n_z, reference=not args.no_reference,
+                      hybrid=not args.no_hybrid, start=args.start, radius=args.radius)
     out = Path(args.out)
+    if not args.no_html:
+        from dmocc.viewer import export_html, motion_from_trajectory
+        from synergies.sweep import ANIMATED
+
+        for label, name in ANIMATED.items():
+            if label in swept["results"]:
+                thetas = swept["results"][label].thetas
+                motion = motion_from_trajectory(swept["model"], np.arange(len(thetas), dtype=float), thetas,
+                                                title=f"{args.grasp} {label}")
+                export_html(motion, out / f"{name}.html")
     print(f"wrote {out / 'sweep.md'} (the tables), sweep.csv and sweep.json"
           + ("" if args.no_html else "; the closing motions: " + ", ".join(str(p) for p in sorted(out.glob("*.html")))))
     return 0

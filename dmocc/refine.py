@@ -54,6 +54,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
 from dmocc.ocp import objectives
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import Scenario, with_values
 
 # iterations and wall time (s) of a level's first attempt from the interpolated start before the
@@ -182,7 +183,7 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
     for level in range(levels):
         sc = refined(scenario, 2**level)
         log(f"[level {level}] N_k = {sc.nodes_reaching}, N_m = {sc.nodes_manipulation}: building ...")
-        problem = sc.problem()
+        problem = GraspProblem(sc)
         saved = _saved_level(out, level, problem, objective, log)
         if saved is not None:  # an interrupted run resumed: the level as it was solved
             problems.append(problem)

@@ -55,6 +55,11 @@ from typing import Callable
 
 import numpy as np
 
+from dmocc.ocp.problem import GraspProblem
+from dmocc.scenario import load, with_values
+from dmocc.schema import SchemaError, validate_study
+from hand_models.schema import read_toml
+
 STUDY_DIR = Path(__file__).parent / "studies"
 
 
@@ -88,16 +93,36 @@ class Study:
         return sum(len(c.task_ids(self.kind)) for c in self.cases)
 
 
+def _check_on_scenarios(study, source: str) -> None:
+    """Each grid value and the bounds of each random key of a grasp study, applied to each
+    base scenario (raises :class:`dmocc.schema.SchemaError` naming the study, key, value and
+    scenario)."""
+    bases = study.scenarios or [study.scenario or "tip_pinch_hard"]
+    trials = [(f"grid.{k}", k, v) for k, values in study.grid.items() for v in values]
+    trials += [(f"random.{k}", k, v) for k, bounds in study.random.items() if k != "n" for v in bounds]
+    for base in bases:
+        try:
+            scenario = load(base)
+        except (FileNotFoundError, ValueError) as err:
+            raise SchemaError(f"study {source}: scenarios: {err}") from None
+        for where, key, value in trials:
+            try:
+                with_values(scenario, {key: value})
+            except ValueError as err:
+                inner = [line.split(": ", 1)[1] for line in str(err).splitlines()]
+                raise SchemaError("\n".join(f"study {source}: {where} = {value!r} on scenario {base}: {line}"
+                                            for line in inner)) from None
+
+
 def load_study(path: str | Path) -> Study:
     """Read a study file, check it (:func:`dmocc.schema.validate_study`: its keys, and each
     grid value and draw bound on each base scenario) and expand its grid and random draws
     into cases."""
-    from dmocc.schema import validate_study
-    from hand_models.schema import read_toml
-
     path = Path(path)
     raw = read_toml(path, "study")
-    validate_study(raw, str(path))
+    study = validate_study(raw, str(path))
+    if study.kind == "grasp":
+        _check_on_scenarios(study, str(path))
     kind = raw.get("kind", "grasp")
     seed = int(raw.get("seed", 0))
     grid = raw.get("grid", {})
@@ -189,7 +214,7 @@ def built_problem(scenario) -> tuple[object, float]:
     its building took here (0 for an update)."""
     problem = _BUILT.pop(scenario.structure, None)
     if problem is None:
-        problem = scenario.problem()
+        problem = GraspProblem(scenario)
         seconds = problem.build_time
     else:
         problem.update(scenario)
@@ -201,7 +226,6 @@ def built_problem(scenario) -> tuple[object, float]:
 
 
 def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_failed: bool) -> list[dict]:
-    from dmocc.scenario import load, with_values
     from dmocc.solution import GraspSolution
 
     scenario = with_values(load(case.base), case.params)

@@ -5,7 +5,7 @@ problem with a one-line reason for each value the thesis does not give: the
 hand model, the object (shape, size, mass, where it is), the contacts (which
 digit, which area of it, which object face), the time grid, bounds, friction,
 the path constraints of thesis 4.4.2 and the task (lift, turn, move).
-``load(name_or_path)`` returns a :class:`Scenario`; ``Scenario.problem()``
+``load(name_or_path)`` returns a :class:`Scenario`; ``GraspProblem(scenario)``
 builds the optimal control problem (:class:`dmocc.ocp.problem.GraspProblem`).
 """
 
@@ -171,12 +171,6 @@ class Scenario:
         """A short hash of ``structure_items``: equal for the cases of a study that vary
         only friction, masses, torque and duration bounds and task targets."""
         return hashlib.sha256(repr(self.structure_items()).encode()).hexdigest()[:12]
-
-    def problem(self, **kwargs):
-        """The grasping optimal control problem of this scenario."""
-        from dmocc.ocp.problem import GraspProblem
-
-        return GraspProblem(self, **kwargs)
 
     def with_grid(self, grid: str) -> "Scenario":
         """The same task on the scenario's default grid (``"resolved"``) or with the node

@@ -241,30 +241,13 @@ def validate_scenario(raw: dict, source: str) -> ScenarioFile:
 
 
 def validate_study(raw: dict, source: str) -> StudyFile:
-    """The study file's content, checked; for a grasp study also each grid value and the
-    bounds of each random key, applied to each base scenario (raises :class:`SchemaError`)."""
+    """The study file's content, checked (raises :class:`SchemaError`). Its grid values and
+    draw bounds on each base scenario are checked where the study is loaded
+    (:func:`dmocc.runner.load_study`)."""
     try:
         study = StudyFile.model_validate(raw)
     except ValidationError as err:
         raise schema_errors("study", source, err, StudyFile) from None
-    if study.kind == "grasp":
-        from dmocc.scenario import load, with_values
-
-        bases = study.scenarios or [study.scenario or "tip_pinch_hard"]
-        trials = [(f"grid.{k}", k, v) for k, values in study.grid.items() for v in values]
-        trials += [(f"random.{k}", k, v) for k, bounds in study.random.items() if k != "n" for v in bounds]
-        for base in bases:
-            try:
-                scenario = load(base)
-            except (FileNotFoundError, ValueError) as err:
-                raise SchemaError(f"study {source}: scenarios: {err}") from None
-            for where, key, value in trials:
-                try:
-                    with_values(scenario, {key: value})
-                except ValueError as err:
-                    inner = [line.split(": ", 1)[1] for line in str(err).splitlines()]
-                    raise SchemaError("\n".join(f"study {source}: {where} = {value!r} on scenario {base}: {line}"
-                                                for line in inner)) from None
     if study.solver:
         _check_ipopt_options(study.solver, f"study {source}: [solver]")
     return study

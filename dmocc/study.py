@@ -4,7 +4,7 @@
 one built problem, saves each solution (``J0/`` ... ``J4/``), and writes the
 thesis' tables for the grasp -- the cross table ``J_ij = J_i(X_j)`` (tables
 5.2/5.5/5.8/5.11), the phase durations (5.3/5.6/5.9/5.12) and the grasp quality
-Q1, Q2 (5.4/5.7/5.10/5.13) -- as Markdown and CSV, plus the chapter 5 figures.
+Q1, Q2 (5.4/5.7/5.10/5.13) -- as Markdown and CSV; with ``figures=dmocc.plots.study_figures`` the chapter 5 figures.
 """
 
 from __future__ import annotations
@@ -14,8 +14,10 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 from dmocc.ocp import objectives
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import Scenario, load
 from dmocc.audit import audit, audit_table
 
@@ -25,15 +27,17 @@ def _log(message: str) -> None:
 
 
 def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipopt", verbose: bool = False,
-              figures: bool = True, progress: bool = False) -> dict:
-    """Solve J0..J4 for ``scenario`` and write solutions, tables and figures to ``out_dir``
-    (``verbose``: IPOPT's log; ``progress``: a live status line per solve)."""
+              figures: Callable | None = None, progress: bool = False) -> dict:
+    """Solve J0..J4 for ``scenario`` and write solutions and tables to ``out_dir``, and the
+    figures that ``figures(solutions, problem, out_dir)`` writes (``dmocc.plots.study_figures``:
+    torques, contact forces and points, quality; ``dmocc study`` passes it). ``verbose``:
+    IPOPT's log; ``progress``: a live status line per solve."""
     sc = load(scenario) if isinstance(scenario, (str, Path)) else scenario
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     _log(f"[{sc.name}] building the optimal control problem ...")
-    problem = sc.problem()
+    problem = GraspProblem(sc)
     _log(f"[{sc.name}] built in {problem.build_time:.1f} s: {problem.problem_size()}")
     solutions = {}
     for objective in objectives.THESIS:
@@ -52,10 +56,8 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
             solutions["J0"] = sol
     tables = write_tables(sc, problem, solutions, out)
     tables["solver_build_time"] = sum(problem.solver_build_time.values())
-    if figures:
-        from dmocc.plots import study_figures
-
-        for path in study_figures(solutions, problem, out):
+    if figures is not None:
+        for path in figures(solutions, problem, out):
             _log(f"  wrote {path}")
     tables["total_time"] = time.perf_counter() - t0
     (out / "study.json").write_text(json.dumps(tables, indent=2))

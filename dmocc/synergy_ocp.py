@@ -24,6 +24,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import Scenario, with_values
 
 
@@ -99,7 +100,7 @@ def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, obje
     rows, t0 = [], time.perf_counter()
     base = with_values(scenario, {"synergies": None}) if scenario.synergies else scenario
     log(f"[independent] building {base.name} ...")
-    problem = base.problem()
+    problem = GraspProblem(base)
     sol, solve_time, its = _solve(problem, objective, None, log, "independent", out=out)
     rows.append(_row("independent", None, None, problem, sol, solve_time, its))
     _save(sol, out, "independent")
@@ -109,7 +110,7 @@ def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, obje
             label = f"n_z = {n_z}" + (f", hybrid {k}" if k else "")
             variant = with_values(base, {"synergies.n_z": int(n_z), "synergies.hybrid": int(k)})
             log(f"[{label}] building ({time.perf_counter() - t0:.0f} s elapsed) ...")
-            problem = variant.problem()
+            problem = GraspProblem(variant)
             previous = guesses.get(k) if guesses.get(k) is not None and guesses[k].success else guesses[None]
             sol, solve_time, its = _solve(problem, objective, previous, log, label, max_iter, out)
             rows.append(_row(label, int(n_z), int(k), problem, sol, solve_time, its))

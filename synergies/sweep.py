@@ -66,14 +66,18 @@ def penetration(problem: ClosureProblem, result: ClosureResult) -> dict[str, flo
     return problem.model.signed_distances(result.thetas[-1], shape, rotation, g.centre, kind=coal.Cylinder)
 
 
+# the sweep's solutions whose closing motions ``dmocc synergies`` animates: label -> file stem
+ANIMATED = {"synergy n_z=15 J1+J2": "synergy_15", "hybrid n_z=2 J2": "hybrid_2"}
+
+
 def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15, 0, -1),
-              progress: Callable[[str], None] = print, html: bool = True, reference: bool = True,
+              progress: Callable[[str], None] = print, reference: bool = True,
               hybrid: bool = True, start: str = "mean", radius: float | None = None) -> dict:
     """The whole chapter 6 experiment for one grasp, from the ``start`` posture ("mean":
     Santello's mean posture, "reference": the open hand), for an object of nominal ``radius``
-    (m; default the grasp's own); returns the rows written. With ``html``
-    the closing motions of the 15-synergy and the hybrid solutions are exported as
-    self-contained HTML animations (``dmocc.viewer``)."""
+    (m; default the grasp's own); returns the rows written, the problem sizes, the results by
+    label and the hand ``model`` (``dmocc synergies`` exports the closing motions of
+    ``ANIMATED`` as HTML animations from them)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     spec = GRASPS[grasp] if radius is None else GRASPS[grasp].resized(radius)
@@ -109,16 +113,7 @@ def run_sweep(grasp: str, out: str | Path, nodes: int = 10, n_z_values=range(15,
         record(problem.solve("hybrid", 2, "J2", initial_guess=warm, options={"max_iter": 1000}), "hybrid n_z=2 J2")
     sizes = {k: problem.problem_size(k, 2) for k in ("independent", "synergy", "hybrid")}
     _write(grasp, problem, rows, results, sizes, out)
-    if html:
-        from dmocc.viewer import export_html, motion_from_trajectory
-
-        for label, name in (("synergy n_z=15 J1+J2", "synergy_15"), ("hybrid n_z=2 J2", "hybrid_2")):
-            if label in results:
-                r = results[label]
-                motion = motion_from_trajectory(problem.model, np.arange(len(r.thetas), dtype=float), r.thetas,
-                                                title=f"{grasp} {label}")
-                export_html(motion, out / f"{name}.html")
-    return {"rows": rows, "sizes": sizes, "results": results}
+    return {"rows": rows, "sizes": sizes, "results": results, "model": problem.model}
 
 
 def _write(grasp, problem, rows, results, sizes, out: Path) -> None:

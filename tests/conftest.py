@@ -41,13 +41,14 @@ def tip_pinch_j0(solved_j0):
 def solved_j0():
     """J0 (feasibility) of a bundled scenario from its default guess, solved once per session
     (tests must not modify it): ``solved_j0("tip_pinch_soft")``."""
+    from dmocc.ocp.problem import GraspProblem
     from dmocc.scenario import load
 
     cache = {}
 
     def get(name):
         if name not in cache:
-            problem = load(name).problem()
+            problem = GraspProblem(load(name))
             cache[name] = (problem, problem.solve("J0"))
         return cache[name]
 

@@ -8,6 +8,7 @@ import pytest
 
 from dmocc.cli import main
 from dmocc.lagrangian import hand_mechanics
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load
 from dmocc.simulate import simulate
 from dmocc.solution import GraspSolution
@@ -22,7 +23,7 @@ def tip_pinch(tip_pinch_j0):
 def test_node_residual_is_the_thesis_del_equation(rng):
     """The OCP's DEL residual (P = dPhi/dtheta, forces through P^T Bt = I) equals the
     integrator's eq. 4.31 with P(q) and Bt(q) on the same configurations."""
-    problem = load("tip_pinch_hard").problem()
+    problem = GraspProblem(load("tip_pinch_hard"))
     model = problem.model
     mech = hand_mechanics(model)
     thetas = [model.random_theta(rng) for _ in range(3)]
@@ -254,7 +255,7 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
 
     from dmocc.lagrangian import rigid_body_null_space
 
-    problem = load(name).problem()
+    problem = GraspProblem(load(name))
     c = problem.closure
     theta, xi = ca.SX.sym("theta", problem.model.nu), ca.SX.sym("xi", 6)
     qo = problem.q_obj_start + rigid_body_null_space(ca.DM(problem.q_obj_start)) @ xi
@@ -284,7 +285,7 @@ def test_no_contact_point_bound_touches_the_digit_cylinder(name, tip_pinch):
     rows are dependent there, and the barrier kept the hard tip pinch's contact points 3 mm
     off the pulp. Every finite radial bound must cut the cylinder (|bound| < r); the ones
     left out are implied by it: the J0 solution's points lie in the scenario's area."""
-    problem = tip_pinch[0] if name == "tip_pinch_hard" else load(name).problem()
+    problem = tip_pinch[0] if name == "tip_pinch_hard" else GraspProblem(load(name))
     prog = problem.program
     block = next(b for b in prog._vars if b.name == "rho")
     lb, ub = (bounds.reshape(3, problem.nc).T for bounds in (block.lb, block.ub))  # column-major
@@ -307,7 +308,7 @@ def test_every_constraint_row_acts_on_a_free_variable(name, tip_pinch):
     coupling row at node 0 did: the smallest singular value of the soft tip pinch's active
     Jacobian was 1.6e-13). Checked on the Jacobian's values at each scenario's guess and at
     the hard tip pinch's J0 solution."""
-    problem = tip_pinch[0] if name == "tip_pinch_hard" else load(name).problem()
+    problem = tip_pinch[0] if name == "tip_pinch_hard" else GraspProblem(load(name))
     prog = problem.program
     free = prog._vec(prog._vars, "lb") < prog._vec(prog._vars, "ub")
     starts = [prog.pack(problem.default_initial_guess())]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dmocc.ocp import objectives
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load
 
 
@@ -34,7 +35,7 @@ def test_a_registered_objective_is_built_into_the_problem_and_solved_for(solved_
         return 0.5 * ca.sumsqr(t.tau[t.nk, :])
 
     try:
-        problem = load("tip_pinch_hard").problem()
+        problem = GraspProblem(load("tip_pinch_hard"))
     finally:
         objectives.unregister("J5")
     assert problem.objective_names == objectives.THESIS + ("J5",)

@@ -5,6 +5,7 @@ coarse nodes."""
 import numpy as np
 import pytest
 
+from dmocc.ocp.problem import GraspProblem
 from dmocc.refine import compare, interpolate, refined
 
 
@@ -28,7 +29,7 @@ def test_a_refined_scenario_keeps_the_rates_of_its_per_step_bounds(tip_pinch_j0)
 
 @pytest.fixture(scope="module")
 def fine_tip_pinch(tip_pinch_j0):
-    return refined(tip_pinch_j0[0].scenario, 2).problem()
+    return GraspProblem(refined(tip_pinch_j0[0].scenario, 2))
 
 
 def test_the_interpolated_solution_fits_the_finer_grid_and_keeps_the_coarse_nodes(tip_pinch_j0, fine_tip_pinch):

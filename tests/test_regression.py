@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "regression_chapter5.json").read_text())["solutions"]
@@ -32,7 +33,7 @@ def test_j0_is_the_solution_it_was(solved_j0, scenario):
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"])
 def test_j0_and_j2_are_the_solutions_they_were(scenario):
-    problem = load(scenario).problem()
+    problem = GraspProblem(load(scenario))
     j0 = problem.solve("J0")
     j2 = problem.solve("J2", initial_guess=j0)
     for objective, solution in (("J0", j0), ("J2", j2)):

@@ -5,6 +5,7 @@ import pytest
 
 from dmocc.audit import audit
 from dmocc.ocp.objectives import THESIS as OBJECTIVES
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import available, load
 
 THESIS = ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"]
@@ -19,7 +20,7 @@ def test_the_tripod_reaches_with_the_whole_hand_held_by_its_mount():
     """The five-digit hand's free wrist is the OCP's first six joint coordinates (its mount,
     role "base", damped as an arm); the reach starts from the closure posture's wrist raised
     by the scenario's approach, with the digits at rest; three contacts on distal pulps."""
-    problem = load("tripod_sphere").problem()
+    problem = GraspProblem(load("tripod_sphere"))
     assert problem.joint_names[:6] == [f"wrist_free_{s}" for s in ("x", "y", "z", "rz", "ry", "rx")]
     assert problem.arm[:6].all() and not problem.arm[6:].any()
     assert (problem.damping[:6] > 0).all()
@@ -32,7 +33,7 @@ def test_the_power_grasp_touches_with_the_palms_face():
     """The palm's collision box touches with its palmar face (-y): the kinematic closure puts
     that contact point on the face's plane, within the face, its normal against the
     cylinder's side (the object's normal there, opposite); six contacts, 18 force rows."""
-    problem = load("power_cylinder").problem()
+    problem = GraspProblem(load("power_cylinder"))
     palm = problem.geometry.surfaces[0]
     assert palm.kind == "box" and problem.n_lam == 18
     rho = problem.closure["rho"][0]
@@ -48,7 +49,7 @@ def test_the_allegro_pinch_touches_with_its_fingertip_spheres():
     """The robot hand's problem: contacts on the fingertip links fixed to the distal bodies,
     sphere surfaces from the URDF's collision geometry, and a kinematic closure posture with
     the contact points on the spheres and the digit normals against the object's faces."""
-    problem = load("allegro_pinch").problem()
+    problem = GraspProblem(load("allegro_pinch"))
     assert [s.kind for s in problem.geometry.surfaces] == ["sphere", "sphere"]
     assert [s.radius for s in problem.geometry.surfaces] == [0.012, 0.012]
     assert problem.contact_roles == ["finger", "thumb"]  # link_15.0 is moved by a joint of the thumb group
@@ -67,7 +68,7 @@ def test_scenario_is_feasible_from_its_default_guess(name, request):
     if name == "tip_pinch_hard":  # solved once per session
         problem, sol = request.getfixturevalue("tip_pinch_j0")
     else:
-        problem = load(name).problem()
+        problem = GraspProblem(load(name))
         sol = problem.solve("J0")
     assert sol.success, sol.summary()
     assert sol.max_violation <= 1e-8, sol.worst_violation()
@@ -79,7 +80,7 @@ def test_scenario_is_feasible_from_its_default_guess(name, request):
 def test_a_larger_hand_solves_the_same_task():
     """The tip pinch with the 95th-percentile two-finger hand (its own parameter file)."""
     scenario = load("tip_pinch_hard").with_hand("two_finger_95th")
-    problem = scenario.problem()
+    problem = GraspProblem(scenario)
     assert problem.model.name == "two_finger_hand_95th"
     sol = problem.solve("J0")
     assert sol.success and sol.max_violation <= 1e-8, sol.summary()
@@ -103,9 +104,10 @@ def test_scenario_errors_name_the_key(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", THESIS)
 def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
+    from dmocc.plots import study_figures
     from dmocc.study import run_study
 
-    tables = run_study(name, tmp_path, figures=True)
+    tables = run_study(name, tmp_path, figures=study_figures)
     for objective in OBJECTIVES:
         status = tables["status"][objective]
         assert status["success"] and status["max_violation"] <= 1e-8, (objective, status)
@@ -130,7 +132,7 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
 def test_the_allegro_tripod_holds_the_ball_in_force_closure():
     """Three fingertip spheres around a ball: J0 from the default guess, then J2 warm-started;
     at the closure node the contacts resist every wrench (quality.force_closure, an LP)."""
-    problem = load("allegro_tripod").problem()
+    problem = GraspProblem(load("allegro_tripod"))
     j0 = problem.solve("J0")
     assert j0.success and j0.max_violation <= 1e-8, j0.summary()
     j2 = problem.solve("J2", initial_guess=j0)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from dmocc.runner import load_study, run_case
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load, with_values
 
 CHANGES = {"friction": 0.9, "object.mass": 0.02, "task.lift": 0.03, "torque_bounds.thumb": 0.8,
@@ -34,7 +35,7 @@ def test_an_updated_problem_poses_what_a_fresh_build_for_the_new_numbers_poses(n
     sc = load(name)
     new = with_values(sc, {**CHANGES, **extra})
     assert new.structure == sc.structure and new.digest != sc.digest
-    built, fresh = sc.problem(), new.problem()
+    built, fresh = GraspProblem(sc), GraspProblem(new)
     x = fresh.program.pack(fresh.default_initial_guess())
     x = x + 1e-3 * np.random.default_rng(3).standard_normal(x.size)
     before, want = _posed(built.program, x), _posed(fresh.program, x)
@@ -52,7 +53,7 @@ def test_an_updated_problem_poses_what_a_fresh_build_for_the_new_numbers_poses(n
 
 def test_update_refuses_a_scenario_of_another_structure_naming_the_keys():
     sc = load("tip_pinch_hard")
-    problem = sc.problem()
+    problem = GraspProblem(sc)
     with pytest.raises(ValueError, match=r"in more than its numbers: \['nodes_reaching'\]"):
         problem.update(with_values(sc, {"nodes_reaching": 31}))
 
@@ -91,6 +92,6 @@ def test_a_study_builds_and_compiles_its_problem_once(tmp_path, monkeypatch):
     assert counts[0] > 0 and counts == [counts[0]] * 3, counts
     assert records[0]["build_time"] > 0 and [r["build_time"] for r in records[1:]] == [0.0, 0.0]
     assert len({r["params"]["friction"] for r in records}) == 3
-    other = with_values(load("tip_pinch_hard"), {"friction": 0.55, "object.mass": 0.03, "task.lift": 0.025}).problem()
+    other = GraspProblem(with_values(load("tip_pinch_hard"), {"friction": 0.55, "object.mass": 0.03, "task.lift": 0.025}))
     other.program.prepare("ipopt")
     assert len(compiled) == counts[0]

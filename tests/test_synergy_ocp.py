@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dmocc.ocp.joint_angles import synergy_mask
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load, with_values
 from dmocc.schema import SchemaError
 from synergies.santello import santello_matrix
@@ -18,12 +19,12 @@ def tripod():
 
 @pytest.fixture(scope="module")
 def independent(tripod):
-    return tripod.problem()
+    return GraspProblem(tripod)
 
 
 @pytest.fixture(scope="module")
 def hybrid(tripod):
-    return with_values(tripod, {"synergies.n_z": 5, "synergies.hybrid": 4}).problem()
+    return GraspProblem(with_values(tripod, {"synergies.n_z": 5, "synergies.hybrid": 4}))
 
 
 def test_the_synergy_nodes_lose_the_fingers_variables_but_the_amplitudes(independent, hybrid):
@@ -72,7 +73,7 @@ def test_bad_synergy_keys_are_named(tripod, values, match):
 
 def test_a_hand_without_santellos_joints_is_refused():
     with pytest.raises(ValueError, match="Santello rows"):
-        with_values(load("tip_pinch_hard"), {"synergies.n_z": 3}).problem()
+        GraspProblem(with_values(load("tip_pinch_hard"), {"synergies.n_z": 3}))
 
 
 @pytest.mark.parametrize("args, match", [(["--n-z", "15,0"], "--n-z '15,0'"), (["--n-z", "five"], "invalid literal"),

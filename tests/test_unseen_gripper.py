@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dmocc.ocp.initial_guess import manipulation_arm_motion
+from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load
 
 CYLINDER = """
@@ -120,7 +121,7 @@ def gripper_scenario(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def gripper_problem(gripper_scenario):
-    return load(gripper_scenario).problem()
+    return GraspProblem(load(gripper_scenario))
 
 
 def test_an_unseen_gripper_builds_from_its_two_files(gripper_problem):

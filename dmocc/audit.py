@@ -50,6 +50,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from dmocc import contact_audit
+from hand_models.rotations import director_rotation, skew
 
 # Limits of issue 22's acceptance (radians for the steps, fractions for the rest).
 LIMITS = {
@@ -231,10 +232,6 @@ def _motion(solution, model=None) -> _Motion:
                    damping=np.asarray(info.get("joint_damping", np.zeros(model.nu)), float))
 
 
-def _rotation(q12: np.ndarray) -> np.ndarray:
-    return q12[3:12].reshape(3, 3).T  # directors as columns
-
-
 # ---------------------------------------------------------------------------- torques
 def node_torques(m: _Motion) -> np.ndarray:
     """The joint torque the discretisation applies at each node (N+1, nu): the node values
@@ -279,16 +276,12 @@ def _contact_generalised_force(m: _Motion, data, theta: np.ndarray, node: int, w
         point = oMi.rotation @ body.com + oMi.translation + axes @ m.rho[c]
         jac = pin.getJointJacobian(model, data, body.pin_joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         r = point - oMi.translation
-        j_point = jac[:3] - _skew(r) @ jac[3:]
+        j_point = jac[:3] - skew(r) @ jac[3:]
         total -= j_point.T @ m.force[j, c]  # the digit feels the opposite of the force on the object
         if m.spin[j, c]:
-            o_world = _rotation(q_obj) @ m.o_obj[c]
+            o_world = director_rotation(q_obj) @ m.o_obj[c]
             total -= jac[3:].T @ (np.cross(axes[:, 2], o_world) * m.spin[j, c])
     return weight * total
-
-
-def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 class _Spline:
@@ -413,7 +406,7 @@ def object_balance(m: _Motion, gravity: np.ndarray) -> tuple[np.ndarray, np.ndar
     body-frame angular velocities from SO(3) logarithms, the shape's principal inertia."""
     k, N = m.nk + m.support, len(m.t) - 1
     x = m.q_obj[:, :3]
-    R = [_rotation(q) for q in m.q_obj]
+    R = [director_rotation(q) for q in m.q_obj]
     data = m.model.pin_model.createData()
     trans, rot = [], []
     for n in range(k, N + 1):
@@ -454,7 +447,7 @@ def audit(solution, model=None) -> AuditReport:
     steps = np.where(translation, 0.0, np.abs(np.diff(m.theta, axis=0)))
     n, j = np.unravel_index(np.argmax(steps), steps.shape)
     checks.append(Check("joint step", float(steps[n, j]), LIMITS["joint step"], f"{names[j]}, step {n}"))
-    obj_steps = np.array([Rotation.from_matrix(_rotation(a).T @ _rotation(b)).magnitude()
+    obj_steps = np.array([Rotation.from_matrix(director_rotation(a).T @ director_rotation(b)).magnitude()
                           for a, b in zip(m.q_obj, m.q_obj[1:])])
     n = int(np.argmax(obj_steps))
     checks.append(Check("object step", float(obj_steps[n]), LIMITS["object step"], f"step {n}"))

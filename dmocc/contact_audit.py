@@ -37,12 +37,10 @@ import pinocchio as pin
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
+from hand_models.rotations import director_rotation
+
 PATCH_RADIUS = 5e-3  # m: around a contact point, a contact digit may enter by the patch limit
 INSTANTS_BETWEEN = 3  # interpolated instants between consecutive nodes for the penetration checks
-
-
-def _rotation(q12: np.ndarray) -> np.ndarray:
-    return q12[3:12].reshape(3, 3).T  # directors as columns
 
 
 def contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -79,7 +77,7 @@ def contact_points(m, data, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndar
 def object_normal(spec: dict, q_obj: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
     """The object's outward unit normal at (or nearest to) the world point ``x`` and the
     point's distance from the edges of that face (m; ``inf`` on a sphere), from the shape."""
-    R, p = _rotation(q_obj), q_obj[:3]
+    R, p = director_rotation(q_obj), q_obj[:3]
     y = R.T @ (x - p)
     if spec["shape"] == "sphere":
         return R @ (y / np.linalg.norm(y)), np.inf
@@ -115,7 +113,7 @@ class ObjectPath:
         t, q = m.t[self.start:], m.q_obj[self.start:]
         self.t0, self.rest = t[0], q[0]
         self.centre = CubicSpline(t, q[:, :3], axis=0, bc_type="clamped")
-        self.rotation = RotationSpline(t, Rotation.from_matrix(np.stack([_rotation(a) for a in q])))
+        self.rotation = RotationSpline(t, Rotation.from_matrix(np.stack([director_rotation(a) for a in q])))
 
     def __call__(self, t: float) -> np.ndarray:
         if t <= self.t0:
@@ -146,7 +144,7 @@ def penetration(m, spline) -> dict:
         theta = spline(t)
         q_obj = path(t)
         points = contact_points(m, data, theta)
-        for c in m.model.collision_distances(theta, shape, _rotation(q_obj), q_obj[:3]):
+        for c in m.model.collision_distances(theta, shape, director_rotation(q_obj), q_obj[:3]):
             depth = -c.distance
             if depth <= 0.0:
                 continue
@@ -190,7 +188,7 @@ def contact_checks(m) -> dict:
             record("friction cone (object normal)", _cone_ratio(f, -n_obj, m.friction), where)
             record("friction cone (digit normal)", _cone_ratio(f, n_digit, m.friction), where)
             if m.soft:
-                axis = np.cross(d3, _rotation(m.q_obj[n]) @ m.o_obj[c])
+                axis = np.cross(d3, director_rotation(m.q_obj[n]) @ m.o_obj[c])
                 angle = float(np.arccos(min(1.0, abs(axis @ n_obj) / np.linalg.norm(axis))))
                 record("soft contact axis", angle, where)
                 fn = float(-f @ n_obj)

@@ -28,6 +28,7 @@ import numpy as np
 
 from hand_models.contact_geometry import digit_point
 from hand_models.objects import default_face
+from hand_models.rotations import director_rotation
 
 CONTACT_MODELS = {"pwof": 1, "hard": 3, "soft": 4}
 
@@ -68,8 +69,8 @@ def make_contact(model, obj, q: np.ndarray, q_obj: np.ndarray, body: str, rho_di
     t_dig = o_obj = None
     if kind == "soft":
         frame = obj.contact_frame(np.asarray(q_obj, float), rho_obj, face)
-        d_body = q_body[3:].reshape(3, 3).T
-        d_obj = np.asarray(q_obj)[3:].reshape(3, 3).T
+        d_body = director_rotation(q_body)
+        d_obj = director_rotation(q_obj)
         t_dig = tuple(d_body.T @ frame[:, 1])
         o_obj = tuple(d_obj.T @ frame[:, 2])
     return Contact(body, kind, tuple(map(float, rho_digit)), tuple(map(float, rho_obj)), face, t_dig, o_obj)

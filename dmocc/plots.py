@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hand_models.rotations import director_rotation
+
 COLORS = {"J0": "0.4", "J1": "tab:blue", "J2": "tab:orange", "J3": "tab:green", "J4": "tab:red"}
 # X0 (the feasible start of the others) wide and pale underneath, the optima dashed on top, so
 # that solutions lying on one another stay visible
@@ -264,7 +266,7 @@ def snapshot_figure(solution, out: Path, nodes: tuple[int, ...] | None = None) -
             ax.plot_surface(*(1e3 * world), color=colour, alpha=0.55, linewidth=0)
             points.append(1e3 * world.reshape(3, -1))
         ax.plot([], [], color=colour, label=f"node {node}, t = {sol.derived['t'][node]:.3f} s")
-        phi, D = sol.derived["q_obj"][node, :3], sol.derived["q_obj"][node, 3:].reshape(3, 3).T
+        phi, D = sol.derived["q_obj"][node, :3], director_rotation(sol.derived["q_obj"][node])
         if hasattr(obj, "half_length"):
             local = np.stack([obj.radius * np.cos(u), obj.radius * np.sin(u), obj.half_length * v])
         elif hasattr(obj, "half_extents"):

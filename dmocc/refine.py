@@ -56,6 +56,7 @@ from scipy.spatial.transform import Rotation, RotationSpline
 from dmocc.ocp import objectives
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import Scenario, with_values
+from hand_models.rotations import director_rotation
 
 # iterations and wall time (s) of a level's first attempt from the interpolated start before the
 # start via J2 at that level (the levels that converged from their interpolants took 28-337
@@ -143,7 +144,7 @@ def interpolate(solution, problem) -> dict[str, np.ndarray]:
     t_cm, t_fm = t_c[manip_c], np.clip(t_f[manip_f], t_c[nk_c], t_c[-1])
     out["lam"] = spline(np.asarray(v["lam"], float), t_cm, t_fm)
     q_c = np.asarray(solution.derived["q_obj"], float)[nk_c:]
-    rots = Rotation.from_matrix(np.stack([q[3:12].reshape(3, 3).T for q in q_c]))
+    rots = Rotation.from_matrix(np.stack([director_rotation(q) for q in q_c]))
     R = RotationSpline(t_cm, rots)(t_fm).as_matrix()
     centre = spline(q_c[:, :3], t_cm, t_fm)
     q_f = np.concatenate([centre, np.stack([r.T.ravel() for r in R])], axis=1)

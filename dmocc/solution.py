@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hand_models.rotations import director_rotation
+
 
 def _versions() -> dict:
     import casadi
@@ -218,7 +220,7 @@ ALIASING_ROTATION = np.pi / 2
 def step_rotations(q_obj: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per time step: the object's rotation angle (rad, from its director configurations,
     one row per node) and each joint's angle change (rad, one row per node)."""
-    rot = [q[3:].reshape(3, 3).T for q in q_obj]
+    rot = [director_rotation(q) for q in q_obj]
     obj = np.array([np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0)) for a, b in zip(rot, rot[1:])])
     return obj, np.abs(np.diff(theta, axis=0))
 

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from hand_models.model import HandModel
-from hand_models.rotations import exp_so3, log_so3
+from hand_models.rotations import director_rotation, exp_so3, log_so3, rotation_taking_z_to
 
 SKIN = [0.93, 0.78, 0.67, 1.0]
 # Named camera views: a direction from the orbit centre (the middle of the grasp) in the hand's world frame
@@ -136,7 +136,7 @@ def _interp_theta(model: HandModel, motion: Motion, ft: np.ndarray, k: np.ndarra
 def _se3(q_obj: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = q_obj[:3]
-    D = q_obj[3:].reshape(3, 3).T
+    D = director_rotation(q_obj)
     u, _, vt = np.linalg.svd(D)
     T[:3, :3] = u @ vt
     return T
@@ -169,17 +169,17 @@ def _body_frames(model: HandModel, theta: np.ndarray, names: list[str]) -> list[
     return out
 
 
+# meshcat's cylinder axis y onto z: the columns z, x, y (a right-handed permutation)
+_Y_ONTO_Z = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
 def _rotation_y_to(v: np.ndarray) -> np.ndarray:
-    """A rotation taking the y axis (meshcat's cylinder axis) to ``v``."""
+    """A rotation taking the y axis (meshcat's cylinder axis) to ``v`` (the identity for a
+    zero ``v``)."""
     v = np.asarray(v, float)
-    n = np.linalg.norm(v)
-    if n < 1e-15:
+    if np.linalg.norm(v) < 1e-15:
         return np.eye(3)
-    y = v / n
-    a = np.array([1.0, 0, 0]) if abs(y[0]) < 0.9 else np.array([0, 0, 1.0])
-    x = np.cross(y, a)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, y, np.cross(x, y)])
+    return rotation_taking_z_to(v) @ _Y_ONTO_Z
 
 
 def _tf(R=np.eye(3), p=np.zeros(3)) -> np.ndarray:

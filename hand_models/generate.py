@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hand_models.rotations import rotation_about, rpy_from_matrix
+from hand_models.rotations import rotation_about, rotation_taking_z_to, rpy_from_matrix
 from hand_models.schema import read_toml, validate_hand_parameters, validate_thumb_models
 from hand_models.urdf import URDF_DIR
 
@@ -95,7 +95,7 @@ class _HandBuilder:
         length = float(np.linalg.norm(axis))
         mid_local = link.rotation.T @ ((start + end) / 2 - link.origin)
         axis_local = link.rotation.T @ axis / length
-        rot = _rotation_taking_z_to(axis_local)
+        rot = rotation_taking_z_to(axis_local)
         mass = self.density * np.pi * radius**2 * length
         inertia_principal = np.diag(
             [mass * (3 * radius**2 + length**2) / 12] * 2 + [mass * radius**2 / 2]
@@ -197,16 +197,6 @@ def _fmt(v) -> str:
     """Coordinates to 12 digits, with round-off below 1e-12 (m, rad) written as 0, so that
     the file does not change with the numpy/BLAS build that computed it."""
     return " ".join(f"{float(x) if abs(x) >= 1e-12 else 0.0:.12g}" for x in v)
-
-
-def _rotation_taking_z_to(direction: np.ndarray) -> np.ndarray:
-    """A rotation whose third column is ``direction`` (identity when it is already z)."""
-    z = _unit(direction)
-    if abs(z[2] - 1.0) < 1e-12:
-        return np.eye(3)
-    helper = _X if abs(z[0]) < 0.9 else _Y
-    x = _unit(helper - (helper @ z) * z)
-    return np.column_stack([x, np.cross(z, x), z])
 
 
 def _common_normal_point(point1, axis1, axis2, distance, towards) -> np.ndarray:

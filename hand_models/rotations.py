@@ -20,6 +20,26 @@ def skew(v):
     )
 
 
+def director_rotation(q12) -> np.ndarray:
+    """The rotation matrix of a body's director configuration ``q12 = (x, d1, d2, d3)``
+    (thesis eq. 2.1): the directors as its columns."""
+    return np.asarray(q12)[3:12].reshape(3, 3).T
+
+
+def rotation_taking_z_to(direction) -> np.ndarray:
+    """A rotation whose third column is the unit ``direction`` (the identity when it is z
+    already; otherwise its first column is the part of x, or of y for a direction near x,
+    normal to it)."""
+    z = np.asarray(direction, float)
+    z = z / np.linalg.norm(z)
+    if abs(z[2] - 1.0) < 1e-12:
+        return np.eye(3)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = helper - (helper @ z) * z
+    x = x / np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 def rotation_about(axis, angle):
     """Rotation by ``angle`` (rad) about the unit vector ``axis`` (Rodrigues' formula)."""
     k = skew(axis)

@@ -28,7 +28,7 @@ def test_every_bundled_hand_has_a_description_that_fits(name):
         assert bound == m.effortLimit[m.joints[m.getJointId(joint)].idx_v]
     for joint, damping in d.damping.items():  # the URDF's <dynamics damping> unless the group gives one
         urdf = m.damping[m.joints[m.getJointId(joint)].idx_v]
-        assert damping == (0.0 if name == "allegro" else urdf)
+        assert damping == (0.1 if name == "allegro" else urdf)
     for joint, value in d.comfortable.items():
         j = m.joints[m.getJointId(joint)]
         assert value == pytest.approx(0.5 * (m.lowerPositionLimit[j.idx_q] + m.upperPositionLimit[j.idx_q]))
@@ -44,7 +44,8 @@ def test_the_two_finger_description_is_the_thesis_hand():
     # passive joint damping of MS-Human-700's joint classes (hand_models/data/anatomy.toml)
     assert [d.damping[j] for j in ("forearm_flexion", "wrist_flexion", "thumb_ip", "index_dip")] == [0.3, 0.1, 0.05, 0.05]
     allegro = load_description(load_hand("allegro"))
-    assert load_hand("allegro").pin_model.damping[0] == 3.0 and set(allegro.damping.values()) == {0.0}
+    # MuJoCo Menagerie's damping, not the URDF's
+    assert load_hand("allegro").pin_model.damping[0] == 3.0 and set(allegro.damping.values()) == {0.1}
     assert allegro.surfaces["link_3.0_tip"] == "sphere" and allegro.digits["thumb"][-1] == "link_15.0_tip"
 
 

@@ -131,7 +131,8 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
 @pytest.mark.slow
 def test_the_allegro_tripod_holds_the_ball_in_force_closure():
     """Three fingertip spheres around a ball: J0 from the default guess, then J2 warm-started;
-    at the closure node the contacts resist every wrench (quality.force_closure, an LP)."""
+    at the closure node the contacts resist every wrench (quality.force_closure, an LP), and
+    both motions pass the whole audit (the damped fingers replay)."""
     problem = GraspProblem(load("allegro_tripod"))
     j0 = problem.solve("J0")
     assert j0.success and j0.max_violation <= 1e-8, j0.summary()
@@ -141,6 +142,4 @@ def test_the_allegro_tripod_holds_the_ball_in_force_closure():
         quality = problem.quality_at_closure(sol)
         assert quality["force_closure"] == 1.0 and quality["epsilon_L1"] > 0.0, quality
         report = audit(sol, problem.model)
-        for check in ("penetration", "contact patch penetration", "friction cone (object normal)",
-                      "friction cone (digit normal)"):
-            assert report.check(check).passed, report.summary()
+        assert report.passed, report.summary()

@@ -30,7 +30,9 @@ def _cylinder(name: str, length: float, radius: float, mass: float) -> str:
 
 def gripper_urdf() -> str:
     """A carriage on a vertical lift (prismatic) with two fingers hanging down, each of a
-    proximal and a distal cylinder (revolute about y) and a fingertip sphere (fixed)."""
+    proximal and a distal cylinder (revolute about y) and a fingertip sphere (fixed). Its
+    joints are damped (assumed: 0.05 N m s/rad, MS-Human-700's finger class, and 1.5 N s/m
+    on the lift); undamped, the J0 crawled at violations of 1e-5 past 1000 iterations."""
     links = ['<link name="world"/>',
              """
   <link name="carriage">
@@ -39,16 +41,18 @@ def gripper_urdf() -> str:
   </link>"""]
     joints = ["""
   <joint name="lift" type="prismatic"><parent link="world"/><child link="carriage"/>
-    <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-0.05" upper="0.1" effort="40" velocity="1"/></joint>"""]
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-0.05" upper="0.1" effort="40" velocity="1"/>
+    <dynamics damping="1.5"/></joint>"""]
     for side, x, axis in (("left", -0.045, "0 1 0"), ("right", 0.045, "0 -1 0")):
         links += [_cylinder(f"{side}_proximal", 0.05, 0.007, 0.03), _cylinder(f"{side}_distal", 0.04, 0.005, 0.02),
                   TIP.format(name=f"{side}_tip")]
         joints += [f"""
   <joint name="{side}_base" type="revolute"><parent link="carriage"/><child link="{side}_proximal"/>
     <origin xyz="{x} 0 -0.01" rpy="3.141592653589793 0 0"/><axis xyz="{axis}"/>
-    <limit lower="-0.3" upper="1.2" effort="2" velocity="5"/></joint>""", f"""
+    <limit lower="-0.3" upper="1.2" effort="2" velocity="5"/><dynamics damping="0.05"/></joint>""", f"""
   <joint name="{side}_middle" type="revolute"><parent link="{side}_proximal"/><child link="{side}_distal"/>
-    <origin xyz="0 0 0.05"/><axis xyz="{axis}"/><limit lower="-0.3" upper="1.2" effort="2" velocity="5"/></joint>""",
+    <origin xyz="0 0 0.05"/><axis xyz="{axis}"/><limit lower="-0.3" upper="1.2" effort="2" velocity="5"/>
+    <dynamics damping="0.05"/></joint>""",
                    f"""
   <joint name="{side}_tip_mount" type="fixed"><parent link="{side}_distal"/><child link="{side}_tip"/>
     <origin xyz="0 0 0.045"/></joint>"""]
@@ -162,17 +166,14 @@ def test_the_planar_grippers_redundant_contact_row_is_left_out(gripper_problem):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 24, measured 2026-12-19: at 30 + 30 nodes with the event ramps the undamped gripper's J0 "
-    "crawls at violations of 1e-6-1e-5 (the DEL at the first node after closure, the landing, the "
-    "contact points) until 3600 iterations; it succeeded with the formulation of 2026-12-18 (20 + 20)"))
 def test_an_unseen_gripper_pinches_and_lifts_a_ball(gripper_problem):
+    """J0 from the default guess (measured 2026-12-23: its first attempt stops at 1000
+    iterations at violations of 1e-5, the retry solves it, 1250 iterations in all) lifts the
+    ball by 2 cm and passes the audit."""
     from dmocc.audit import audit
 
     sol = gripper_problem.solve("J0")
     assert sol.success and sol.max_violation <= 1e-8, sol.summary()
     assert sol.derived["q_obj"][-1, 2] >= sol.derived["q_obj"][0, 2] + 0.02 - 1e-9
-    report = audit(sol, gripper_problem.model)
-    for check in ("penetration", "contact patch penetration", "friction cone (object normal)",
-                  "friction cone (digit normal)", "joint step"):
-        assert report.check(check).passed, report.summary()
+    report = audit(sol, gripper_problem.model)  # the whole audit: it replays, nothing enters the ball
+    assert report.passed, report.summary()

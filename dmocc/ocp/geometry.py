@@ -152,22 +152,24 @@ class GraspGeometry:
         of them enters by at most ``CLEARANCE_DEPTH``) keep their radius from the solid
         (``clearance``, a smooth signed distance); the rows keep that much more, so nothing
         enters between them either. From the closure on, a contact digit's surface touches
-        the object at its contact point, so the rows of a contact body may then go
-        ``CONTACT_DEPTH`` below zero (the returned lower bounds; while the hand reaches,
-        ``dmocc.ocp.transcription`` raises theirs), and those of a box face that touches (a palm) that much below
-        ``-BOX_COVER_BULGE``, the value where the object lies on the face."""
-        contact_bodies = {self.model.body(c.body).index for c in self.contacts}
+        the object at its contact point, so the rows of a contact link (the link whose
+        surface touches) may then go ``CONTACT_DEPTH`` below zero (the returned lower bounds;
+        while the hand reaches, ``dmocc.ocp.transcription`` raises theirs), and those of a box
+        face that touches (a palm) that much below ``-BOX_COVER_BULGE``, the value where the
+        object lies on the face. The other links of a contact body keep ``CLEARANCE_DEPTH``: a
+        gripper's distal cylinder, fixed to its fingertip sphere, entered the ball by 0.03 mm
+        with the allowance of the body."""
+        contact_links = {c.body for c in self.contacts}
         # a box surface that touches (a palm's face) has spheres reaching BOX_COVER_BULGE beyond it
-        box_bodies = {self.model.body(c.body).index for c, s in zip(self.contacts, self.surfaces)
-                      if s.kind == "box"}
+        box_links = {c.body for c, s in zip(self.contacts, self.surfaces) if s.kind == "box"}
         rows, lower = [], []
         for b, link in self.digit_links():
             qb = q[12 * b.index:12 * b.index + 12]
-            bulge = BOX_COVER_BULGE if b.index in contact_bodies else BOX_COVER_BULGE_AWAY
-            touch = -bulge if b.index in box_bodies else 0.0  # the rows' value where the object touches
+            bulge = BOX_COVER_BULGE if link in contact_links else BOX_COVER_BULGE_AWAY
+            touch = -bulge if link in box_links else 0.0  # the rows' value where the object touches
             for centre, radius in clearance_spheres(self.model, link, CLEARANCE_DEPTH, bulge):
                 rows.append(self.obj.clearance(qo, sphere_centre(qb, centre)) - radius)
-                lower.append(touch - CONTACT_DEPTH if b.index in contact_bodies else CLEARANCE_DEPTH)
+                lower.append(touch - CONTACT_DEPTH if link in contact_links else CLEARANCE_DEPTH)
         return ca.vertcat(*rows), np.array(lower)
 
     def digit_links(self) -> list:

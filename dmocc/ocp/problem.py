@@ -257,7 +257,8 @@ class GraspProblem:
 
         With IPOPT the settings depend on the start (:mod:`dmocc.ocp.solve_strategy`: ``_FROM_GUESS``,
         ``_FROM_SOLUTION``), and
-        a first attempt that fails within ``_FIRST_MAX_ITER`` (600) iterations is repeated once
+        a first attempt that fails within 1000 iterations from the default guess or 600 from a
+        solution (``_FIRST_MAX_ITER_FROM_GUESS``, ``_FIRST_MAX_ITER``) is repeated once
         from the same start with the start's other settings (``_FROM_GUESS_RETRY``,
         ``_FROM_SOLUTION_RETRY``); the solution's iterations and time count both, its status
         names both. A successful solution of the same objective and scenario is restarted from

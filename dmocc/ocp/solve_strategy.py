@@ -2,8 +2,8 @@
 of the objective terms (``GraspProblem.solve`` is :func:`solve`).
 
 A solve from the default guess (J0) or from a solution (J1-J4 warm-started from J0) runs a
-first attempt with the settings of that start and, if it fails within ``_FIRST_MAX_ITER``
-iterations, a retry from the same start with the start's other settings; a successful
+first attempt with the settings of that start and, if it fails within ``_FIRST_MAX_ITER_FROM_GUESS`` (from the guess) or
+``_FIRST_MAX_ITER`` iterations, a retry from the same start with the start's other settings; a successful
 solution of the same objective is first restarted from its multipliers. Each objective
 term is scaled by its value at the start, or by the weights of a solution on another grid
 (``scaling``, :mod:`dmocc.refine`).
@@ -73,8 +73,11 @@ _FROM_SOLUTION = {"bound_push": 1e-6, "bound_frac": 1e-6, "acceptable_iter": 3,
 _FROM_SOLUTION_RETRY = {**_FROM_SOLUTION, "alpha_for_y": "primal", "mu_strategy": "monotone", "mu_init": 1e-4}
 # iterations of the first attempt: the monotone J0 solves that succeeded took 44-224 (17
 # studies), the warm-started ones at most 423 (lateral J2; since the bounds went, 400 for
-# lateral J4); beyond that IPOPT was crawling
+# lateral J4); beyond that IPOPT was crawling. From the guess 1000: the Allegro pinch's J0
+# (30 + 30 nodes, damped, 12 k inequalities) converged in 624 iterations in one attempt, where
+# the retry from the start after 600 crawled at violations of 1e-2 (2026-12-23)
 _FIRST_MAX_ITER = 600
+_FIRST_MAX_ITER_FROM_GUESS = 1000
 # From a solution of the same objective, with its multipliers (dmocc.program.WARM_START): the
 # monotone barrier from mu = 1e-7, at most 150 iterations before the attempts above. The 20
 # study solutions re-solved from themselves: 16 stop at iteration 0, four (stopped by IPOPT at
@@ -132,9 +135,9 @@ def solve(problem, objective: str = "J0", initial_guess=None, solver: str = "ipo
     user = dict(options or {})
     attempts = [(user, None)]  # (options, initial multipliers)
     if solver == "ipopt":
-        first, second = ((_FROM_GUESS, _FROM_GUESS_RETRY) if initial_guess is None
-                         else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY))
-        attempts = [({**first, "max_iter": _FIRST_MAX_ITER, **user}, None), ({**second, **user}, None)]
+        first, second, cap = ((_FROM_GUESS, _FROM_GUESS_RETRY, _FIRST_MAX_ITER_FROM_GUESS) if initial_guess is None
+                              else (_FROM_SOLUTION, _FROM_SOLUTION_RETRY, _FIRST_MAX_ITER))
+        attempts = [({**first, "max_iter": cap, **user}, None), ({**second, **user}, None)]
         if duals is not None:
             restart = {**_FROM_OPTIMUM, "max_iter": _FROM_OPTIMUM_MAX_ITER, **user}
             attempts.insert(0, (restart, duals[:2]))

@@ -342,7 +342,7 @@ def test_a_failed_first_attempt_is_retried_once_with_the_other_settings(tip_pinc
     monkeypatch.setattr(problem.program, "solve", two_iterations)
     sol = problem.solve("J0")
     assert [c.get("mu_strategy") for c in calls] == ["monotone", "adaptive"]
-    assert calls[0]["max_iter"] == 600 and "max_iter" not in calls[1]
+    assert calls[0]["max_iter"] == 1000 and "max_iter" not in calls[1]  # from the default guess
     assert sol.success and sol.iterations == 4 and "; retried: " in sol.status
     calls.clear()
     sol = problem.solve("J3", initial_guess=sol0)

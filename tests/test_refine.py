@@ -96,10 +96,8 @@ def _stand_in_levels(monkeypatch, refine_module, problem_class) -> type:
             self.nodes_reaching = self.nodes_manipulation = 3 * 2**level
             self.level = level
 
-        def problem(self):
-            return problem_class(self.level)
-
     monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
+    monkeypatch.setattr(refine_module, "GraspProblem", lambda scenario: problem_class(scenario.level))
     monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
         "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
     return Scenario

@@ -129,17 +129,26 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_allegro_tripod_holds_the_ball_in_force_closure():
-    """Three fingertip spheres around a ball: J0 from the default guess, then J2 warm-started;
-    at the closure node the contacts resist every wrench (quality.force_closure, an LP), and
-    both motions pass the whole audit (the damped fingers replay)."""
-    problem = GraspProblem(load("allegro_tripod"))
+@pytest.mark.parametrize("name", ["allegro_pinch", "allegro_tripod", "tripod_sphere", "power_cylinder"])
+def test_the_new_grasps_solve_pass_the_audit_and_export(name, tmp_path):
+    """The robot hand's and the five-digit hand's grasps (issue 24): J0 from the default
+    guess, then J2 warm-started, every constraint group to 1e-8; both motions pass the whole
+    audit; the multi-digit grasps (three fingertip spheres or three distal pulps around a
+    ball, the palm and five digits around a cylinder) resist every wrench at the closure node
+    (quality.force_closure, an LP; a pinch between two point contacts cannot); J2 exports to
+    a self-contained HTML page."""
+    from dmocc.viewer import export_html, motion_from_solution
+
+    problem = GraspProblem(load(name))
     j0 = problem.solve("J0")
     assert j0.success and j0.max_violation <= 1e-8, j0.summary()
     j2 = problem.solve("J2", initial_guess=j0)
     assert j2.success and j2.max_violation <= 1e-8, j2.summary()
     for sol in (j0, j2):
-        quality = problem.quality_at_closure(sol)
-        assert quality["force_closure"] == 1.0 and quality["epsilon_L1"] > 0.0, quality
         report = audit(sol, problem.model)
         assert report.passed, report.summary()
+        if name != "allegro_pinch":
+            quality = problem.quality_at_closure(sol)
+            assert quality["force_closure"] == 1.0 and quality["epsilon_L1"] > 0.0, quality
+    size = export_html(motion_from_solution(j2), tmp_path / "j2.html")
+    assert size > 1e5 and (tmp_path / "j2.html").stat().st_size == size

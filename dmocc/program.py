@@ -38,6 +38,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -174,13 +175,20 @@ class MathematicalProgramResult:
     lam_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
     timings: dict[str, float] = field(default_factory=dict)  # s: the solver's wall times (``t_wall_*``)
     converged: bool = False  # IPOPT reported convergence (``success`` also needs the polish to reach the tolerance)
+    # (expression) -> its value at x and the program's parameters (``MathematicalProgram.evaluate``)
+    evaluator: Callable | None = field(default=None, repr=False, compare=False)
 
     def value(self, var) -> np.ndarray:
-        """The solution of a variable (by its SX object or its name), in its shape."""
+        """The solution of a variable (its name or the block ``new_variables`` returned), in
+        its shape, or the value of any expression of the program's variables and parameters
+        (``result.value(x[0] + 2 * x[1])``, as Drake's ``GetSolution`` and CasADi's
+        ``Opti.value`` take expressions)."""
         name = var if isinstance(var, str) else getattr(var, "_dmocc_name", None)
-        if name is None or name not in self.values:
-            raise KeyError(f"unknown variable {var!r}; variables: {sorted(self.values)}")
-        return self.values[name]
+        if name is not None and name in self.values:
+            return self.values[name]
+        if isinstance(var, (ca.SX, ca.MX)) and self.evaluator is not None:
+            return self.evaluator(var)
+        raise KeyError(f"unknown variable {var!r}; variables: {sorted(self.values)}")
 
     def violations(self) -> list[Violation]:
         """Largest violation per constraint group, worst first."""
@@ -532,9 +540,15 @@ class MathematicalProgram:
         values = self.unpack(x)
         terms = np.asarray(terms_fn(x, p)).ravel()
         cost_terms = {name: float(t) for name, t in zip(self._costs, terms)}
+        symbols, parameters = self._syms(self._vars), self._syms(self._params)
+
+        def evaluator(expr) -> np.ndarray:
+            out = np.asarray(ca.Function("value", [symbols, parameters], [expr])(x, p), float)
+            return out.item() if out.size == 1 else out.reshape(expr.shape) if expr.shape[1] > 1 else out.ravel()
+
         return MathematicalProgramResult(success, status, solver, float(sum(cost_terms.values())), iterations,
                                          solve_time, x, np.zeros(0) if lam_g is None else lam_g, values,
-                                         cost_terms, list(groups.values()))
+                                         cost_terms, list(groups.values()), evaluator=evaluator)
 
     def initial_guess_vector(self) -> np.ndarray:
         return self._vec(self._vars, "x0")

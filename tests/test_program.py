@@ -119,3 +119,20 @@ def test_the_status_line_reports_each_solve_and_changes_nothing(capsys):
     assert shown.iterations == quiet.iterations
     prog.solve(progress="projection", verbose=True)
     assert "projection: iteration" not in capsys.readouterr().err
+
+
+def test_a_result_gives_the_value_of_an_expression():
+    """``result.value`` takes a variable block, its name, one of its entries or any expression
+    of the variables and parameters (as Drake's GetSolution and CasADi's Opti.value), at the
+    solution: the minimiser of (x0 - p)^2 + (x1 + 1)^2 is (p, -1)."""
+    prog = MathematicalProgram("expressions")
+    x = prog.new_variables("x", (2,), -5.0, 5.0, 0.0)
+    p = prog.new_parameters("p", (1,), 3.0)
+    prog.add_cost((x[0] - p[0]) ** 2 + (x[1] + 1) ** 2)
+    result = prog.solve()
+    assert result.value("x") == pytest.approx([3.0, -1.0]) and result.value(x) == pytest.approx([3.0, -1.0])
+    assert result.value(x[0]) == pytest.approx(3.0)
+    assert result.value(x[0] + 2 * x[1]) == pytest.approx(1.0)
+    assert result.value(p[0] * x) == pytest.approx([9.0, -3.0])
+    with pytest.raises(KeyError, match="unknown variable 'y'"):
+        result.value("y")

@@ -430,3 +430,25 @@ def test_a_solve_on_another_grid_keeps_the_scaling_of_its_solution(tip_pinch):
     with pytest.raises(ValueError, match=r"scaling: the solution is of scenario 'palmar_pinch', not 'tip_pinch_hard'"):
         problem.solve("J3", initial_guess=sol0, scaling=dataclasses.replace(coarse, scenario="palmar_pinch"),
                       options={"max_iter": 1})
+
+
+def test_the_object_and_the_digits_keep_their_ramps_in_metres(tip_pinch):
+    """The lift-off and landing rows are posed in units of their steps, so that the solver's
+    tolerance (1e-9) is relative to the bound, not 2.5e-9 m^2 against a bound of 2.5e-9 m^2:
+    in the solution the object's centre moves at most j^2 lift_off_step in the j-th step after
+    the lift-off, and each contact point at most j landing_step in the j-th step before the
+    closure, both to 1e-6 of the bound (measured in metres from the trajectory)."""
+    from dmocc.ocp.task_terms import ramp
+
+    problem, sol = tip_pinch
+    sc, k, S = problem.scenario, problem.nk, problem.support
+    x = sol.derived["q_obj"][:, :3]
+    for j in range(1, sc.ramp_steps + 1):
+        n = k + S + j - 1
+        assert np.linalg.norm(x[n + 1] - x[n]) <= ramp(j, sc.ramp_substeps) * sc.lift_off_step * (1 + 1e-6), j
+    points = problem.functions["points"]
+    rho = sol.variables["rho"]
+    for j in range(1, sc.landing_steps + 1):
+        q_a, q_b = (problem.model.director_q(sol.variables["theta"][n]) for n in (k - j, k - j + 1))
+        step = np.asarray(points(q_b, rho) - points(q_a, rho), float).reshape(-1, 3)
+        assert np.all(np.linalg.norm(step, axis=1) <= j * sc.landing_step * (1 + 1e-6)), (j, step)

@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from dmocc.extras import require
+
 
 def _write_report(out_dir: str | Path | None, name: str, report: dict) -> None:
     """``OUT_DIR/NAME_benchmark.json`` when an output directory is given."""
@@ -388,7 +390,7 @@ def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
     the per-task overhead of the Dask path over the local pool (cluster start-up apart)."""
     import tempfile
 
-    from distributed import LocalCluster
+    LocalCluster = require("distributed", "dmocc bench runner").LocalCluster
 
     from dmocc.runner import STUDY_DIR, run_study
 

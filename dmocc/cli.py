@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dmocc.extras import MissingExtra
 from dmocc.ocp.objectives import THESIS
 from dmocc.solution import writable_directory
 
@@ -759,7 +760,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.compile:
         os.environ["DMOCC_COMPILE"] = "1"  # read where the kernels are built, also by the runner's workers
-    return args.func(args)
+    try:
+        return args.func(args)
+    except MissingExtra as err:  # an optional part that is not installed: say which extra installs it
+        print(f"dmocc: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -55,6 +55,7 @@ from typing import Callable
 
 import numpy as np
 
+from dmocc.extras import available, require
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load, with_values
 from dmocc.schema import SchemaError, validate_study
@@ -509,7 +510,8 @@ def _finished(task_dir: Path, retry_failed: bool) -> bool:
 
 
 def _run_dask(todo: list[Case], args: tuple, scheduler: str, progress: _Progress, finished: set) -> None:
-    from distributed import Client, as_completed
+    distributed = require("distributed", "run-study --scheduler")
+    Client, as_completed = distributed.Client, distributed.as_completed
 
     with Client(scheduler, timeout=30) as client:
         progress.say(f"Dask scheduler {scheduler}: {len(client.scheduler_info()['workers'])} workers")
@@ -525,9 +527,6 @@ def _run_dask(todo: list[Case], args: tuple, scheduler: str, progress: _Progress
 def write_catalogue(study: Study, out: Path) -> list[dict]:
     """``catalogue.csv`` and ``catalogue.parquet`` (one row per task, parameters flattened
     into columns ``param.<key>``) and ``catalogue.png``, from the task records on disk."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     rows = []
     for case in study.cases:
         for task_id in case.task_ids(study.kind):
@@ -547,8 +546,10 @@ def write_catalogue(study: Study, out: Path) -> list[dict]:
         w.writeheader()
         for r in rows:
             w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    table = pa.table({c: [r.get(c) for r in rows] for c in columns})
-    pq.write_table(table, out / "catalogue.parquet")
+    if available("pyarrow"):  # the 'parquet' extra
+        pa, pq = require("pyarrow", "catalogue.parquet"), require("pyarrow.parquet", "catalogue.parquet")
+        table = pa.table({c: [r.get(c) for r in rows] for c in columns})
+        pq.write_table(table, out / "catalogue.parquet")
     _plot(study, rows, out)
     (out / "summary.md").write_text(summary(study, rows))
     return rows

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from dmocc.extras import require
 from hand_models.model import HandModel
 from hand_models.rotations import director_rotation, exp_so3, log_so3, rotation_taking_z_to
 
@@ -196,7 +197,9 @@ def _scale(node, value) -> None:
 
 
 def _label_png(text: str) -> bytes:
-    from PIL import Image, ImageDraw, ImageFont
+    Image = require("PIL.Image", "the viewer's labels")
+    ImageDraw = require("PIL.ImageDraw", "the viewer's labels")
+    ImageFont = require("PIL.ImageFont", "the viewer's labels")
 
     font = ImageFont.load_default(size=28) if hasattr(ImageFont, "load_default") else None
     img = Image.new("RGBA", (1200, 48), (255, 255, 255, 225))
@@ -309,8 +312,8 @@ def camera_views(motion: Motion) -> tuple[np.ndarray, dict[str, list[float]]]:
 def build_scene(vis, motion: Motion, duration: float = 6.0, fps: int = 30) -> dict:
     """Draw ``motion`` into the meshcat visualizer ``vis`` and attach its animation
     (``duration`` s of playback). Returns counts of what was drawn."""
-    import meshcat.animation
-    import meshcat.geometry as g
+    animation = require("meshcat.animation", "an animation")
+    g = require("meshcat.geometry", "an animation")
     from pinocchio.visualize import MeshcatVisualizer
 
     model = motion.model
@@ -408,7 +411,7 @@ def build_scene(vis, motion: Motion, duration: float = 6.0, fps: int = 30) -> di
     live = viz.viewer
     place(live, 0)
     if n_frames > 1:
-        anim = meshcat.animation.Animation(default_framerate=fps)
+        anim = animation.Animation(default_framerate=fps)
         for f in range(n_frames):
             with anim.at_frame(live, f) as frame:
                 place(frame, f)
@@ -423,7 +426,7 @@ def export_html(motion: Motion, path: str | Path, duration: float = 6.0) -> int:
     """Write ``motion`` as one self-contained HTML file (three.js and meshcat inlined, no
     network needed to open it); returns its size in bytes. Starts a loopback meshcat
     server for the export only."""
-    import meshcat
+    meshcat = require("meshcat", "the viewer")
 
     from dmocc.meshcat_server import start
 
@@ -461,7 +464,7 @@ def view(motion, duration: float = 6.0, block: bool = True, echo=print):
     """Serve ``motion`` (a :class:`Motion`, a :class:`GraspSolution` or a solution
     directory) in a meshcat viewer on 127.0.0.1; prints the URL and, with ``block``,
     serves until interrupted. Returns ``(process, web_url)`` when not blocking."""
-    import meshcat
+    meshcat = require("meshcat", "the viewer")
 
     from dmocc.meshcat_server import start
 

@@ -13,7 +13,7 @@ PACKAGES = ("hand_models", "dmocc", "quality", "synergies")
 # (layer, module patterns), lowest first; a module may import its own layer and the ones below
 LAYERS = [
     ("hand models", ["hand_models.*"]),
-    ("mechanics", ["dmocc.lagrangian", "dmocc.contacts", "dmocc.simulate", "dmocc.checks"]),
+    ("mechanics", ["dmocc.extras", "dmocc.lagrangian", "dmocc.contacts", "dmocc.simulate", "dmocc.checks"]),
     ("program", ["dmocc.program", "dmocc.derivatives", "dmocc.compiled", "dmocc.polish"]),
     ("grasp analysis", ["quality.*", "synergies.santello", "synergies.closure"]),
     ("ocp", ["dmocc.schema", "dmocc.scenario", "dmocc.ocp.*", "dmocc.solution", "dmocc.audit",
@@ -109,3 +109,27 @@ def test_importing_the_packages_loads_no_viewer_plotting_or_cluster_package():
             "{'meshcat', 'matplotlib', 'dask', 'distributed', 'tornado', 'PIL', 'zmq', 'pyarrow'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_a_missing_optional_part_is_named_with_its_extra(tip_pinch_j0, tmp_path, capsys, monkeypatch):
+    """Without meshcat (the 'viewer' extra) ``dmocc export-html`` exits 2 and names the extra
+    that installs it, with no traceback; a study's catalogue is written without pyarrow."""
+    import importlib
+
+    import dmocc.extras as extras
+    from dmocc.cli import main
+
+    real = importlib.import_module
+
+    def without(name, *args):
+        if name.split(".")[0] in ("meshcat", "pyarrow"):
+            raise ImportError(f"No module named {name!r}")
+        return real(name, *args)
+
+    monkeypatch.setattr(extras.importlib, "import_module", without)
+    _, sol = tip_pinch_j0
+    sol.save(tmp_path / "J0")
+    assert main(["export-html", str(tmp_path / "J0"), "-o", str(tmp_path / "j0.html")]) == 2
+    err = capsys.readouterr().err
+    assert "needs meshcat" in err and "pip install 'dmocc-hand[viewer]'" in err and "Traceback" not in err
+    assert not extras.available("pyarrow") and extras.available("numpy")

@@ -380,8 +380,29 @@ def run_study(study: Study | str | Path, out: str | Path, workers: int | None = 
         study = load_study(study)
     out = Path(out)
     (out / "tasks").mkdir(parents=True, exist_ok=True)
-    with _locked(out):
+    with _locked(out), _sigterm_as_interrupt():
         return _run_locked(study, out, workers, scheduler, retry_failed, echo)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM stops a run as Ctrl-C does (workers terminated, tasks in flight removed). Sent
+    to the run's process alone, it left the pool's worker computing on, orphaned (45 minutes
+    of a solve, 2026-12-23). Only the main thread can take signals; elsewhere nothing changes."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _run_locked(study: Study, out: Path, workers: int | None, scheduler: str | None, retry_failed: bool,

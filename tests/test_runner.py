@@ -260,3 +260,32 @@ def test_a_grasp_summary_gives_rates_per_scenario_and_lists_every_failure_and_re
     failure = md.split("## Failures: 1")[1]
     assert "`0001-tip_pinch_hard-J0` (friction = 0.9): Maximum_Iterations_Exceeded; retried: Restoration_Failed" \
         in failure and "max violation 0.003" in failure
+
+
+def test_sigterm_to_the_run_alone_stops_it_and_its_workers(tmp_path):
+    """``kill PID`` on the run's process (not its group): the run stops as at a Ctrl-C, within
+    10 s, no partial task folder left, and its pool workers end with it (they are its only
+    children; before, one computed on for 45 minutes, orphaned)."""
+    study_file = tmp_path / "study.toml"
+    study_file.write_text(THUMB_LONG)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "dmocc.cli", "run-study", str(study_file), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "study.json").exists():
+        time.sleep(0.05)
+    time.sleep(1.5)  # the workers are into their first tasks
+    t0 = time.time()
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert time.time() - t0 < 10 and proc.returncode == 130, (proc.returncode, stderr)
+    assert "Traceback" not in stderr and "the same command resumes the study" in stderr, stderr
+    assert all((p / "task.json").is_file() for p in (out / "tasks").iterdir())
+    def running() -> list[str]:  # the run's process group, without the exited ones not yet reaped
+        ps = subprocess.run(["ps", "-o", "stat=,cmd=", "-g", str(proc.pid)], capture_output=True, text=True).stdout
+        return [line for line in ps.splitlines() if line.strip() and not line.strip().startswith("Z")]
+
+    deadline = time.time() + 10
+    while running() and time.time() < deadline:
+        time.sleep(0.2)
+    assert not running(), running()

@@ -530,7 +530,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, metavar="N",
                    help="stop the solver after N iterations, in one attempt; a solve stopped there counts as "
                         "failed (default: IPOPT 1000 from the default guess and 600 from a --guess, then "
-                        "once more from the same start with other settings up to 3000, after at most 150 from the multipliers of a --guess of the same objective; "
+                        "once more from the same start with other settings up to 3000, after at most 150 "
+                        "from the multipliers of a --guess of the same objective; "
                         "SQP 500)")
     p.set_defaults(func=_solve)
 

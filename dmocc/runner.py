@@ -46,6 +46,7 @@ import os
 import platform
 import shutil
 import signal
+import threading
 import time
 from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
@@ -389,8 +390,6 @@ def _sigterm_as_interrupt():
     """SIGTERM stops a run as Ctrl-C does (workers terminated, tasks in flight removed). Sent
     to the run's process alone, it left the pool's worker computing on, orphaned (45 minutes
     of a solve, 2026-12-23). Only the main thread can take signals; elsewhere nothing changes."""
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return

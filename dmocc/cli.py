@@ -307,13 +307,17 @@ def _synergy_ocp(args: argparse.Namespace) -> int:
         if args.hybrid is not None and not 1 <= args.hybrid < scenario.nodes_reaching:
             raise ValueError(f"--hybrid {args.hybrid}: give 1 to nodes_reaching - 1 = {scenario.nodes_reaching - 1} "
                              "reaching nodes before closure with independent fingers")
+        if args.kinematics == args.actuation == "independent":
+            raise ValueError("--kinematics independent needs --actuation synergies: otherwise nothing follows the "
+                             "synergies")
         if args.out:
             writable_directory(args.out)
     except (OSError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     rows = sweep(scenario, counts, args.hybrid, args.objective, args.out,
-                 log=lambda line: print(line, file=sys.stderr, flush=True), max_iter=args.max_iter)
+                 log=lambda line: print(line, file=sys.stderr, flush=True), max_iter=args.max_iter,
+                 kinematics=args.kinematics, actuation=args.actuation)
     print(table(rows, args.objective))
     if args.out:
         print(f"wrote {Path(args.out) / 'synergy_ocp.md'}, synergy_ocp.json, synergy_ocp.png and one folder per solve")
@@ -603,11 +607,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="directory for level_<L>/ solutions, refine.md and refine.json")
     p.set_defaults(func=_refine)
 
-    p = sub.add_parser("synergy-ocp", help="the grasping OCP with a reach driven by n_z postural synergies, swept",
+    p = sub.add_parser("synergy-ocp", help="the grasping OCP with a reach driven by n_z synergies, swept",
                        description="Solve a full-hand scenario (e.g. tripod_sphere, power_cylinder) with independent "
                                    "joints, then with the fingers' joint angles at the reaching nodes following the "
                                    "first n_z of Santello's synergies from the start posture (thesis eq. 6.2-6.3; the "
-                                   "wrist and the torques independent, the manipulation free), for each n_z given, "
+                                   "wrist and the torques independent, the manipulation free), or with "
+                                   "--actuation synergies their torques B_z sigma of n_z synergy torques (with "
+                                   "--kinematics independent: joint angles free), for each n_z given, "
                                    "each warm-started from the previous solve; with --hybrid K also the hybrid form "
                                    "(eq. 6.9: independent fingers for the last K reaching nodes). Each solve is J0, "
                                    "then --objective from it. Prints a table of problem size, iterations, time (and "
@@ -620,6 +626,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
     p.add_argument("--out", help="directory for the solutions, the table and the figure; run again on it, the "
                                  "solves saved there are kept")
+    p.add_argument("--kinematics", default="synergies", choices=("synergies", "independent"),
+                   help="the fingers' joint angles at the synergy nodes: postural synergies (default) or free")
+    p.add_argument("--actuation", default="independent", choices=("independent", "synergies"),
+                   help="the fingers' torques at the synergy nodes: independent (default) or synergy torques")
     p.add_argument("--max-iter", type=int, help="iterations of each synergy OCP solve (one attempt; default: the "
                                                 "solver's attempts, up to thousands of iterations where the "
                                                 "synergies cannot close the grasp)")

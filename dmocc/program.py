@@ -324,6 +324,13 @@ class MathematicalProgram:
     def num_constraints(self) -> int:
         return self._ng
 
+    def constraint_bounds(self, group: str) -> tuple[np.ndarray, np.ndarray]:
+        """The lower and upper bounds of every constraint of ``group``, in the order added."""
+        rows = [i for i, c in enumerate(self._constraints) if c.group == group]
+        if not rows:
+            raise KeyError(f"no constraint group {group!r}; groups: {sorted(self.group_sizes())}")
+        return (np.concatenate([self._lbg[i] for i in rows]), np.concatenate([self._ubg[i] for i in rows]))
+
     def group_sizes(self) -> dict[str, int]:
         sizes: dict[str, int] = {}
         for c in self._constraints:

@@ -147,7 +147,7 @@ class Scenario:
     joint_damping: bool = True  # the hand description's passive joint damping; False: none (the thesis' hand)
     edge_margin: float = EDGE_MARGIN
     thesis_nodes: tuple[int, int] | None = None
-    synergies: dict | None = None  # {"n_z", "hybrid"}: the reach driven by postural synergies
+    synergies: dict | None = None  # {"n_z", "hybrid", "kinematics", "actuation"}: the reach driven by synergies
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False)
 

@@ -126,12 +126,23 @@ class TaskSpec(_Table):
 
 
 class SynergiesSpec(_Table):
-    """``[synergies]``: the reach driven by postural synergies (thesis ch. 6, eq. 6.2-6.3): the
-    fingers' joint angles follow the first ``n_z`` of Santello's synergies from the start
-    posture; the last ``hybrid`` reaching nodes before closure move them independently (eq. 6.9)."""
+    """``[synergies]``: the reach driven by the first ``n_z`` of Santello's synergies (thesis
+    ch. 6): with ``kinematics = "synergies"`` the fingers' joint angles follow them from the
+    start posture (postural synergies, eq. 6.2-6.3); with ``actuation = "synergies"`` the
+    fingers' torques are ``B_z sigma`` of ``n_z`` synergy torques (synergistic actuation,
+    [GBPM11]); the last ``hybrid`` reaching nodes before closure are independent (eq. 6.9)."""
 
     n_z: Annotated[int, Field(strict=True, ge=1, le=15)]
     hybrid: Annotated[int, Field(strict=True, ge=0)] = 0
+    kinematics: Literal["synergies", "independent"] = "synergies"
+    actuation: Literal["independent", "synergies"] = "independent"
+
+    @model_validator(mode="after")
+    def _something_follows_the_synergies(self):
+        if self.kinematics == "independent" and self.actuation == "independent":
+            raise ValueError("kinematics and actuation are both 'independent': then nothing follows the synergies "
+                             "(leave [synergies] out for the independent OCP)")
+        return self
 
 
 class ScenarioFile(_Table):

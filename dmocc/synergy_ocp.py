@@ -7,7 +7,7 @@ synergy nodes are ``theta_start + B_z z_n`` (eq. 6.2-6.3 summed over the steps; 
 first ``n_z`` columns of Santello's matrix, :class:`synergies.santello.SynergyMap`), the wrist
 (the mount) and the torques stay independent, and the manipulation phase moves every joint;
 ``hybrid = K`` frees the fingers for the last ``K`` reaching nodes before closure (eq. 6.9).
-The joint angles the amplitudes set are not variables of the program (``dmocc.ocp.joint_angles``).
+The joint angles the amplitudes set are not variables of the program (``dmocc.ocp.joint_variables``).
 
 ``sweep(scenario, [15, 10, 5, 3, 2], hybrid=K, objective=...)`` solves the independent OCP
 (J0 from the kinematic guess, then ``objective`` from it), then the synergy OCP for each
@@ -32,7 +32,7 @@ from dmocc.scenario import Scenario, with_values
 class SweepRow:
     """One solve of the sweep."""
 
-    label: str  # "independent", "n_z = 5", "n_z = 5, hybrid 4"
+    label: str  # "independent", "n_z = 5", "n_z = 5, hybrid 4", "n_z = 5, free angles, synergy torques"
     n_z: int | None
     hybrid: int | None
     variables: int
@@ -91,12 +91,15 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
 
 
 def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, objective: str = "J2",
-          out: str | Path | None = None, log=print, max_iter: int | None = None) -> list[SweepRow]:
+          out: str | Path | None = None, log=print, max_iter: int | None = None, kinematics: str = "synergies",
+          actuation: str = "independent") -> list[SweepRow]:
     """The independent OCP and the synergy OCP for each of ``counts`` (see the module
     docstring); with ``out``, each solution in ``out/<label>/`` and the table in
     ``synergy_ocp.md`` and ``synergy_ocp.json``, and the figures; run again on the same
     ``out``, the solves saved there are taken as they are. ``max_iter`` bounds each solve of
-    the synergy OCPs (one attempt; a grasp the synergies cannot close makes IPOPT crawl)."""
+    the synergy OCPs (one attempt; a grasp the synergies cannot close makes IPOPT crawl).
+    ``kinematics`` and ``actuation`` (``[synergies]`` of the scenario schema): what follows the
+    synergies, the fingers' joint angles (postural) and/or their torques (synergistic)."""
     rows, t0 = [], time.perf_counter()
     base = with_values(scenario, {"synergies": None}) if scenario.synergies else scenario
     log(f"[independent] building {base.name} ...")
@@ -107,8 +110,10 @@ def sweep(scenario: Scenario, counts: list[int], hybrid: int | None = None, obje
     guesses = {None: sol, hybrid: sol}
     for n_z in counts:
         for k in ([0] if hybrid is None else [0, hybrid]):
-            label = f"n_z = {n_z}" + (f", hybrid {k}" if k else "")
-            variant = with_values(base, {"synergies.n_z": int(n_z), "synergies.hybrid": int(k)})
+            label = (f"n_z = {n_z}" + (", free angles" if kinematics == "independent" else "")
+                     + (", synergy torques" if actuation == "synergies" else "") + (f", hybrid {k}" if k else ""))
+            variant = with_values(base, {"synergies.n_z": int(n_z), "synergies.hybrid": int(k),
+                                         "synergies.kinematics": kinematics, "synergies.actuation": actuation})
             log(f"[{label}] building ({time.perf_counter() - t0:.0f} s elapsed) ...")
             problem = GraspProblem(variant)
             previous = guesses.get(k) if guesses.get(k) is not None and guesses[k].success else guesses[None]

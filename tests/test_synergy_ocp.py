@@ -1,11 +1,12 @@
-"""The grasping OCP with a reach driven by postural synergies (issue 25, dmocc.synergy_ocp):
+"""The grasping OCP with a reach driven by synergies (issue 25, dmocc.synergy_ocp): postural,
 its joint angles at the synergy nodes are the start posture plus the first n_z of Santello's
-synergies, with fewer variables; guesses and solutions pass through it exactly."""
+synergies; synergistic actuation, the fingers' torques there are B_z sigma of n_z synergy
+torques; both with fewer variables; guesses and solutions pass through exactly."""
 
 import numpy as np
 import pytest
 
-from dmocc.ocp.joint_angles import synergy_mask
+from dmocc.ocp.joint_variables import TORQUE_BOUNDS_GROUP, actuated_joints, synergy_mask, torque_mask
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load, with_values
 from dmocc.schema import SchemaError
@@ -63,9 +64,62 @@ def test_joint_angles_of_the_synergy_subspace_pass_through_exactly(hybrid):
     assert np.abs(back - off).max() > 1e-3
 
 
+@pytest.fixture(scope="module")
+def actuated(tripod):
+    """Synergistic actuation with free joint angles: n_z = 5, hybrid 4."""
+    return GraspProblem(with_values(tripod, {"synergies.n_z": 5, "synergies.hybrid": 4,
+                                             "synergies.kinematics": "independent", "synergies.actuation": "synergies"}))
+
+
+def test_synergy_torques_replace_the_fingers_torques_at_the_actuation_nodes(independent, actuated):
+    """Nodes 0..26 drive the 19 finger joints the synergies move by 5 synergy torques:
+    (19 - 5) fewer variables per node, the torque bounds of those 19 as rows; the thumb's MCP
+    abduction (no row of Santello's matrix) and the middle finger's (a row of zeros: SynGrasp's
+    reference of abduction), the wrist and the last four reaching nodes keep theirs; the joint
+    angles stay free."""
+    nodes = actuated.actuation_nodes
+    assert nodes == list(range(0, actuated.nk - 4 + 1)) and actuated.synergy_nodes == []
+    joints = actuated_joints(actuated)
+    assert len(joints) == 19
+    assert {actuated.joint_index("thumb_mcp_abduction"), actuated.joint_index("middle_mcp_abduction")} & set(joints) == set()
+    assert not np.intersect1d(joints, np.where(actuated.arm)[0]).size
+    assert independent.program.num_vars - actuated.program.num_vars == len(nodes) * (19 - 5)
+    assert actuated.program.group_sizes()[TORQUE_BOUNDS_GROUP] == len(nodes) * 19
+    assert not synergy_mask(actuated).any()
+    # the bounds of the rows are the joints' torque bounds, and follow an update of them
+    lb, ub = actuated.program.constraint_bounds(TORQUE_BOUNDS_GROUP)
+    np.testing.assert_array_equal(ub, np.tile(actuated.torque_bounds[joints], len(nodes)))
+    np.testing.assert_array_equal(lb, -ub)
+
+
+def test_torques_of_the_synergy_subspace_pass_through_exactly(actuated):
+    """pack then full_values: torques B_z sigma at the actuation nodes come back to round-off;
+    torques off the subspace are projected there only, and the full torques at every
+    actuation node lie in the span of B_z."""
+    rng = np.random.default_rng(2)
+    guess = actuated.default_initial_guess()
+    joints, mask = actuated_joints(actuated), torque_mask(actuated)
+    tau = guess["tau"].copy()
+    sigma = rng.normal(scale=0.05, size=(len(actuated.actuation_nodes), 5))
+    tau[np.ix_(actuated.actuation_nodes, joints)] = sigma @ actuated.synergy_basis[joints].T
+    back = actuated.full_values(actuated.program.unpack(actuated.pack({**guess, "tau": tau})))
+    np.testing.assert_allclose(back["tau"], tau, atol=1e-12)
+    np.testing.assert_array_equal(back["theta"], guess["theta"])  # the joint angles are free
+    back = actuated.full_values(actuated.program.unpack(actuated.pack(guess)))["tau"]
+    np.testing.assert_array_equal(back[~mask], guess["tau"][~mask])
+    basis = actuated.synergy_basis[joints]
+    residual = back[actuated.actuation_nodes][:, joints].T - basis @ np.linalg.lstsq(
+        basis, back[actuated.actuation_nodes][:, joints].T, rcond=None)[0]
+    assert np.abs(residual).max() < 1e-12
+    assert np.abs(back[mask] - guess["tau"][mask]).max() > 1e-4  # gravity's torques are not all in it
+
+
 @pytest.mark.parametrize("values, match", [({"synergies.n_z": 0}, "n_z"), ({"synergies.n_z": 16}, "n_z"),
                                            ({"synergies.n_z": 3, "synergies.hybrid": 30}, "hybrid = 30"),
-                                           ({"synergies.nz": 3}, "did you mean")])
+                                           ({"synergies.nz": 3}, "did you mean"),
+                                           ({"synergies.n_z": 3, "synergies.kinematics": "independent"},
+                                            "nothing follows the synergies"),
+                                           ({"synergies.n_z": 3, "synergies.actuation": "tendons"}, "actuation")])
 def test_bad_synergy_keys_are_named(tripod, values, match):
     with pytest.raises(SchemaError, match=match):
         with_values(tripod, values)

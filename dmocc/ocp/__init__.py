@@ -7,7 +7,7 @@
 - :mod:`dmocc.ocp.closure`: the kinematic closure posture and the constraints of the closure event;
 - :mod:`dmocc.ocp.node_terms`: the per-node CasADi functions (DEL rows, contact rows, cones, gaps);
 - :mod:`dmocc.ocp.transcription`: the NLP, phase by phase;
-- :mod:`dmocc.ocp.joint_angles`: independent or synergy-driven joint angles;
+- :mod:`dmocc.ocp.joint_variables`: independent or synergy-driven joint angles and torques;
 - :mod:`dmocc.ocp.task_terms`, :mod:`dmocc.ocp.objectives`: the task's terms and the registry
   of objectives (J0-J4 and a user's);
 - :mod:`dmocc.ocp.initial_guess`, :mod:`dmocc.ocp.solve_strategy`,

@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from dmocc.lagrangian import object_mechanics
-from dmocc.ocp import joint_angles
+from dmocc.ocp import joint_variables
 from dmocc.ocp.closure import closure_posture, start_posture
 from dmocc.ocp.closure_quality import quality_at_closure
 from dmocc.ocp.geometry import GraspGeometry
@@ -154,12 +154,19 @@ class GraspProblem:
         self.theta_start = start_posture(self)
         self.torque_scale = self.torque_scale_of_guess()
         self.damping = np.array([self.description.damping[n] if sc.joint_damping else 0.0 for n in self.joint_names])
-        # a reach driven by postural synergies (thesis eq. 6.2-6.3, 6.9): at the synergy nodes the
-        # fingers' joint angles are theta_start + B_z z_n (z_n the amplitudes, summed increments)
-        self.synergy_basis, self.synergy_nodes = None, []
+        # a reach driven by synergies (thesis ch. 6, ``dmocc.ocp.joint_variables``): postural, at the
+        # synergy nodes the fingers' joint angles are theta_start + B_z z_n (eq. 6.2-6.3, z_n the
+        # amplitudes, summed increments); synergistic actuation, at the actuation nodes the
+        # fingers' torques are B_z sigma_n; the last ``hybrid`` reaching nodes independent (eq. 6.9)
+        self.synergy_basis, self.synergy_nodes, self.actuation_nodes = None, [], []
         if sc.synergies:
-            self.synergy_basis = SynergyMap(model, sc.synergies["n_z"]).B_z  # (its wrist rows are zero)
-            self.synergy_nodes = list(range(1, self.nk - sc.synergies["hybrid"] + 1))
+            syn = sc.synergies
+            self.synergy_basis = SynergyMap(model, syn["n_z"]).B_z  # (its wrist rows are zero)
+            last = self.nk - syn["hybrid"]
+            if syn.get("kinematics", "synergies") == "synergies":
+                self.synergy_nodes = list(range(1, last + 1))
+            if syn.get("actuation", "independent") == "synergies":
+                self.actuation_nodes = list(range(0, last + 1))
         transcribe(self)
         self.pose_numbers()
         self.build_time = time.perf_counter() - t0
@@ -199,10 +206,9 @@ class GraspProblem:
         torques (``torque_bounds``), phase durations (``duration_bounds``, the guess
         ``duration_initial``), the final object position (``[task]``: lift, move), the object
         on its support (nodes k+1..k+S) and the load transfer (the object's weight)."""
-        prog, sc, N, nm = self.program, self.scenario, self.N, self.nm
+        prog, sc, nm = self.program, self.scenario, self.nm
         prog.set_parameter(self.numbers, np.concatenate(list(self.numbers_by_name().values())))
-        tmax = np.tile(self.torque_bounds, (N + 1, 1))
-        prog.set_bounds(self.vars["tau"], -tmax, tmax)
+        joint_variables.set_torque_bounds(self, self.torque_bounds)
         prog.set_bounds(self.vars["T"], sc.duration_bounds[0], sc.duration_bounds[1])
         prog.set_initial_guess(self.vars["T"], sc.duration_initial)
         qo_lo, qo_hi = np.full((nm, 12), -3.0), np.full((nm, 12), 3.0)
@@ -232,12 +238,12 @@ class GraspProblem:
         self.pose_numbers()
 
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        """The program's flat vector of named values (:func:`dmocc.ocp.joint_angles.pack`)."""
-        return joint_angles.pack(self, values)
+        """The program's flat vector of named values (:func:`dmocc.ocp.joint_variables.pack`)."""
+        return joint_variables.pack(self, values)
 
     def full_values(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The named values with full joint angles (:func:`dmocc.ocp.joint_angles.full_values`)."""
-        return joint_angles.full_values(self, values)
+        """The named values with full joint angles and torques (:func:`dmocc.ocp.joint_variables.full_values`)."""
+        return joint_variables.full_values(self, values)
 
     def default_initial_guess(self) -> dict[str, np.ndarray]:
         """The kinematic guess the solves start from (:func:`dmocc.ocp.initial_guess.kinematic_guess`)."""

@@ -27,7 +27,7 @@ from dmocc.lagrangian import internal_constraints
 from dmocc.ocp import objectives
 from dmocc.ocp.closure import closure_constraints
 from dmocc.ocp.geometry import CLEARANCE_DEPTH, CONTACT_DEPTH
-from dmocc.ocp.joint_angles import joint_angles
+from dmocc.ocp.joint_variables import joint_angles, joint_torques
 from dmocc.ocp.node_terms import node_calls, node_functions
 from dmocc.ocp.task_terms import event_ramps, task_constraints
 from dmocc.program import MathematicalProgram
@@ -54,8 +54,8 @@ class Transcription:
 
     def __init__(self, problem):
         self.problem = p = problem
-        sc, model = p.scenario, p.model
-        nk, nm, N, nc, nu = p.nk, p.nm, p.N, p.nc, model.nu
+        sc = p.scenario
+        nk, nm, N, nc = p.nk, p.nm, p.N, p.nc
         self.k, self.N, self.S = nk, N, p.support
         prog = self.prog = p.program = MathematicalProgram(sc.name)
         lo_t = np.tile(p.lower, (N + 1, 1))
@@ -63,7 +63,7 @@ class Transcription:
         lo_t[0] = hi_t[0] = p.theta_start
         self.theta = theta = joint_angles(p, prog, lo_t, hi_t)
         # the torque, duration and final object bounds and the parameters below: GraspProblem.pose_numbers
-        self.tau = tau = prog.new_variables("tau", (N + 1, nu))
+        self.tau = tau = joint_torques(p, prog)
         T = prog.new_variables("T", (2,))
         self.q_obj = q_obj = prog.new_variables("q_obj", (nm, 12))
         lam_lo, lam_hi = np.full((nm + 1, p.n_lam), -50.0), np.full((nm + 1, p.n_lam), 50.0)

@@ -93,23 +93,24 @@ def test_synergy_torques_replace_the_fingers_torques_at_the_actuation_nodes(inde
 
 
 def test_torques_of_the_synergy_subspace_pass_through_exactly(actuated):
-    """pack then full_values: torques B_z sigma at the actuation nodes come back to round-off;
-    torques off the subspace are projected there only, and the full torques at every
-    actuation node lie in the span of B_z."""
+    """pack then full_values: torques tau_hold + B_z sigma at the actuation nodes (tau_hold:
+    gravity's at the start posture) come back to round-off; torques off that subspace are
+    projected there only, and the full torques at every actuation node are tau_hold plus a
+    torque in the span of B_z."""
     rng = np.random.default_rng(2)
     guess = actuated.default_initial_guess()
     joints, mask = actuated_joints(actuated), torque_mask(actuated)
     tau = guess["tau"].copy()
     sigma = rng.normal(scale=0.05, size=(len(actuated.actuation_nodes), 5))
-    tau[np.ix_(actuated.actuation_nodes, joints)] = sigma @ actuated.synergy_basis[joints].T
+    tau[np.ix_(actuated.actuation_nodes, joints)] = actuated.holding_torque[joints] + sigma @ actuated.synergy_basis[joints].T
     back = actuated.full_values(actuated.program.unpack(actuated.pack({**guess, "tau": tau})))
     np.testing.assert_allclose(back["tau"], tau, atol=1e-12)
     np.testing.assert_array_equal(back["theta"], guess["theta"])  # the joint angles are free
     back = actuated.full_values(actuated.program.unpack(actuated.pack(guess)))["tau"]
     np.testing.assert_array_equal(back[~mask], guess["tau"][~mask])
     basis = actuated.synergy_basis[joints]
-    residual = back[actuated.actuation_nodes][:, joints].T - basis @ np.linalg.lstsq(
-        basis, back[actuated.actuation_nodes][:, joints].T, rcond=None)[0]
+    active = (back[actuated.actuation_nodes][:, joints] - actuated.holding_torque[joints]).T
+    residual = active - basis @ np.linalg.lstsq(basis, active, rcond=None)[0]
     assert np.abs(residual).max() < 1e-12
     assert np.abs(back[mask] - guess["tau"][mask]).max() > 1e-4  # gravity's torques are not all in it
 

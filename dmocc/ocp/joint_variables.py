@@ -4,8 +4,11 @@ synergy-driven reach (scenario ``[synergies]``, thesis ch. 6):
 - postural synergies (``kinematics = "synergies"``, eq. 6.2-6.3, 6.9): at the synergy nodes
   the fingers' joint angles are ``theta_start + B_z z_n`` of the amplitudes ``z_n``;
 - synergistic actuation (``actuation = "synergies"``, the outlook of thesis 7 after
-  [GBPM11]): at the actuation nodes the fingers' torques are ``S_tau sigma_n`` of ``n_z``
-  synergy torques ``sigma_n`` (N m), with ``S_tau = B_z``: by virtual work the generalised
+  [GBPM11]): at the actuation nodes the fingers' torques are ``tau_hold + S_tau sigma_n`` of
+  ``n_z`` synergy torques ``sigma_n`` (N m) about the torques ``tau_hold`` that hold the start
+  posture against gravity (``GraspProblem.holding_torque``: without them the synergies cannot
+  hold the hand still at its start, and the fingers set off at t = 0 faster than any step
+  resolves), with ``S_tau = B_z``: by virtual work the generalised
   force along an amplitude ``z_i`` of torques ``B_z sigma`` is ``(B_z^T B_z sigma)_i``, so the
   synergy torques drive the same coordinated motions the postural synergies span. A finger
   joint the synergies do not move keeps its own torque: the thumb's MCP abduction (no row of
@@ -88,7 +91,7 @@ def joint_angles(problem, prog, lower: np.ndarray, upper: np.ndarray):
 def joint_torques(problem, prog):
     """The joint torques ``tau`` (N+1, nu) of the program: a variable block, or with
     synergistic actuation the free entries (block "tau") and, at the actuation nodes, the
-    actuated joints' ``B_z sigma_n`` (block "synergy torques", one row per node), whose torque
+    actuated joints' ``tau_hold + B_z sigma_n`` (block "synergy torques", one row per node), whose torque
     bounds are the rows of :data:`TORQUE_BOUNDS_GROUP` (set by ``GraspProblem.pose_numbers``)."""
     mask = torque_mask(problem)
     if not mask.any():
@@ -99,7 +102,7 @@ def joint_torques(problem, prog):
     basis = ca.DM(problem.synergy_basis[joints])
     tau = _assemble(free, mask)
     for i, n in enumerate(problem.actuation_nodes):
-        row = basis @ sigma[i, :].T
+        row = ca.DM(problem.holding_torque[joints]) + basis @ sigma[i, :].T
         for c, j in enumerate(joints):
             tau[n, j] = row[c]
         prog.add_constraint(row, -np.inf, np.inf, group=TORQUE_BOUNDS_GROUP, label=f"node {n}")
@@ -125,7 +128,7 @@ def _synergy_sets(problem):
     if problem.synergy_basis is None:
         return []
     return [("theta", AMPLITUDES, synergy_mask(problem), problem.theta_start, np.where(~problem.arm)[0]),
-            ("tau", SYNERGY_TORQUES, torque_mask(problem), np.zeros(problem.model.nu), actuated_joints(problem))]
+            ("tau", SYNERGY_TORQUES, torque_mask(problem), problem.holding_torque, actuated_joints(problem))]
 
 
 def pack(problem, values: dict[str, np.ndarray]) -> np.ndarray:

@@ -59,6 +59,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from dmocc.lagrangian import object_mechanics
 from dmocc.ocp import joint_variables
@@ -152,6 +153,9 @@ class GraspProblem:
         self.closure = closure_posture(self)
         self.q_obj_start = self.obj.director_q(self.closure["object_position"], self.obj_rotation)
         self.theta_start = start_posture(self)
+        # the torques that hold the start posture against gravity (the hand held still before t = 0)
+        self.holding_torque = pin.computeGeneralizedGravity(model.pin_model, model.pin_model.createData(),
+                                                            self.theta_start)
         self.torque_scale = self.torque_scale_of_guess()
         self.damping = np.array([self.description.damping[n] if sc.joint_damping else 0.0 for n in self.joint_names])
         # a reach driven by synergies (thesis ch. 6, ``dmocc.ocp.joint_variables``): postural, at the

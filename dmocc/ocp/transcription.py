@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import pinocchio as pin
 
 from dmocc.lagrangian import internal_constraints
 from dmocc.ocp import objectives
@@ -309,8 +308,7 @@ class Transcription:
             rate_tau += 0.5 * ca.sumsqr((tau[n + 1, :] - tau[n, :]) / scale) / dt(n)
         for n in (*range(1, k), *range(k + 1, N)):
             rate_tau += sc.curvature_weight * 0.5 * ca.sumsqr((tau[n + 1, :] - 2 * tau[n, :] + tau[n - 1, :]) / scale) / dt(n)
-        g_start = pin.computeGeneralizedGravity(model.pin_model, model.pin_model.createData(), p.theta_start)
-        rate_tau += sc.start_weight * 0.5 * ca.sumsqr((tau[0, :] - g_start.reshape(1, -1)) / scale) / dt(0)
+        rate_tau += sc.start_weight * 0.5 * ca.sumsqr((tau[0, :] - p.holding_torque.reshape(1, -1)) / scale) / dt(0)
         mass, gamma = self.par["object mass"], self.par["torsional friction"]
         weight = mass * float(np.linalg.norm(model.gravity))
         lam_scale = ca.repmat(ca.horzcat(*([weight] * 3 + [weight * gamma] * (p.rows - 3))), 1, p.nc)

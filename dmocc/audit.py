@@ -385,7 +385,10 @@ def replay_reaching(m: _Motion, fractions=(0.25, 0.5, 1.0)) -> dict[float, np.nd
         # dense output at the targets; sol.y[:, -1] is then the state at the interval's end (with
         # t_eval it was the last target's, and a target inside an interval restarted the replay
         # from there: 4 deg at closure for a 30-node reach whose quarter falls between nodes)
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=bool(inside))
+        # (a rejected trial step of the light damped joints, whose time constants I / D are well
+        # below a step, may overflow inside DOP853's error estimate: numpy's warning, not the result)
+        with np.errstate(invalid="ignore", over="ignore"):
+            sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=bool(inside))
         for t in inside:
             states[t] = sol.sol(t)[:nv]
         x = sol.y[:, -1]

@@ -53,8 +53,14 @@ def torque_mask(problem) -> np.ndarray:
     return mask
 
 
-def _assemble(free: ca.SX, mask: np.ndarray) -> ca.SX:
-    """An (N+1, nu) SX matrix with the free entries where ``mask`` is False (in node order)."""
+def _with_synergies(problem, prog, name: str, mask: np.ndarray, lower, upper, block: str, nodes: list,
+                    joints: np.ndarray, offset: np.ndarray, group: str) -> ca.SX:
+    """An (N+1, nu) SX matrix: the free entries (block ``name``, in node order, bounded by
+    ``lower``/``upper`` where ``mask`` is False) and, at ``nodes``, ``offset + B_z a_n`` of
+    the synergy values ``a_n`` (block ``block``) at ``joints``, whose bounds are the rows of
+    ``group`` (``lower``/``upper`` at those entries, or +-inf to be set later)."""
+    free = prog.new_variables(name, (int((~mask).sum()),), lower[~mask], upper[~mask])
+    amounts = prog.new_variables(block, (len(nodes), problem.synergy_basis.shape[1]))
     out = ca.SX(*mask.shape)
     at = 0
     for n in range(mask.shape[0]):
@@ -62,6 +68,12 @@ def _assemble(free: ca.SX, mask: np.ndarray) -> ca.SX:
             if not mask[n, j]:
                 out[n, j] = free[at]
                 at += 1
+    basis = ca.DM(problem.synergy_basis[joints])
+    for i, n in enumerate(nodes):
+        row = ca.DM(offset[joints]) + basis @ amounts[i, :].T
+        for c, j in enumerate(joints):
+            out[n, j] = row[c]
+        prog.add_constraint(row, lower[n, joints], upper[n, joints], group=group, label=f"node {n}")
     return out
 
 
@@ -74,39 +86,24 @@ def joint_angles(problem, prog, lower: np.ndarray, upper: np.ndarray):
     mask = synergy_mask(problem)
     if not mask.any():
         return prog.new_variables("theta", (problem.N + 1, problem.model.nu), lower, upper)
-    free = prog.new_variables("theta", (int((~mask).sum()),), lower[~mask], upper[~mask])
-    z = prog.new_variables(AMPLITUDES, (len(problem.synergy_nodes), problem.synergy_basis.shape[1]))
-    fingers = np.where(~problem.arm)[0]
-    basis = ca.DM(problem.synergy_basis[fingers])
-    theta = _assemble(free, mask)
-    for i, n in enumerate(problem.synergy_nodes):
-        row = ca.DM(problem.theta_start[fingers]) + basis @ z[i, :].T
-        for c, j in enumerate(fingers):
-            theta[n, j] = row[c]
-        prog.add_constraint(row, lower[n, fingers], upper[n, fingers], group="joint limits (synergies)",
-                            label=f"node {n}")
-    return theta
+    return _with_synergies(problem, prog, "theta", mask, lower, upper, AMPLITUDES, problem.synergy_nodes,
+                           np.where(~problem.arm)[0], problem.theta_start, "joint limits (synergies)")
 
 
 def joint_torques(problem, prog):
     """The joint torques ``tau`` (N+1, nu) of the program: a variable block, or with
     synergistic actuation the free entries (block "tau") and, at the actuation nodes, the
-    actuated joints' ``tau_hold + B_z sigma_n`` (block "synergy torques", one row per node), whose torque
-    bounds are the rows of :data:`TORQUE_BOUNDS_GROUP` (set by ``GraspProblem.pose_numbers``)."""
+    actuated joints' ``tau_hold + B_z sigma_n`` (block "synergy torques", one row per node), whose
+    torque bounds are the rows of :data:`TORQUE_BOUNDS_GROUP`; all torque bounds are set by
+    :func:`set_torque_bounds` (``GraspProblem.pose_numbers``)."""
+    shape = (problem.N + 1, problem.model.nu)
     mask = torque_mask(problem)
     if not mask.any():
-        return prog.new_variables("tau", (problem.N + 1, problem.model.nu))
-    free = prog.new_variables("tau", (int((~mask).sum()),))
-    sigma = prog.new_variables(SYNERGY_TORQUES, (len(problem.actuation_nodes), problem.synergy_basis.shape[1]))
-    joints = actuated_joints(problem)
-    basis = ca.DM(problem.synergy_basis[joints])
-    tau = _assemble(free, mask)
-    for i, n in enumerate(problem.actuation_nodes):
-        row = ca.DM(problem.holding_torque[joints]) + basis @ sigma[i, :].T
-        for c, j in enumerate(joints):
-            tau[n, j] = row[c]
-        prog.add_constraint(row, -np.inf, np.inf, group=TORQUE_BOUNDS_GROUP, label=f"node {n}")
-    return tau
+        return prog.new_variables("tau", shape)
+    unbounded = np.full(shape, np.inf)
+    return _with_synergies(problem, prog, "tau", mask, -unbounded, unbounded, SYNERGY_TORQUES,
+                           problem.actuation_nodes, actuated_joints(problem), problem.holding_torque,
+                           TORQUE_BOUNDS_GROUP)
 
 
 def set_torque_bounds(problem, bounds: np.ndarray) -> None:

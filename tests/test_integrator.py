@@ -177,8 +177,8 @@ def test_del_residual_is_the_derivative_of_the_discrete_action(models, rng):
     assert d1[k] == pytest.approx((float(mech.Ld(q0 + e, q1, dt)) - float(mech.Ld(q0 - e, q1, dt))) / 2e-7, rel=1e-5)
     # the written-out gradients (the OCP's DEL rows) are CasADi's gradients of Ld
     d2_out, d1_out = midpoint_gradients(model.M, q1 - q0, dt, potential_gradient(model))
-    np.testing.assert_allclose(np.ravel(d1_out), d1, rtol=1e-12, atol=1e-12 * np.max(np.abs(d1)))
-    np.testing.assert_allclose(np.ravel(d2_out), np.ravel(mech.D2Ld(q0, q1, dt)), rtol=1e-12, atol=1e-12 * np.max(np.abs(d1)))
+    np.testing.assert_allclose(np.asarray(d1_out, float).ravel(), d1, rtol=1e-12, atol=1e-12 * np.max(np.abs(d1)))
+    np.testing.assert_allclose(np.asarray(d2_out, float).ravel(), np.asarray(mech.D2Ld(q0, q1, dt), float).ravel(), rtol=1e-12, atol=1e-12 * np.max(np.abs(d1)))
 
 
 def test_torques_enter_as_discrete_forces(models, rng):

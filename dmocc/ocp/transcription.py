@@ -284,18 +284,10 @@ class Transcription:
         (``dmocc.ocp.solve_strategy``).
 
         The torques' second differences (their grid-scale curvature, which the audit's torque
-        oscillation measures) weigh ``curvature_weight`` times the rate, and so does the contact
-        forces' second difference at the closure node, with no force before it: the forces set
-        in with a small rate instead of at full rate in the first manipulation step. (Without
-        it, the lateral pinch's J4 at 30 + 30 nodes loaded the thumb in one step, reversing its
-        IP joint's acceleration there: RNEA 0.088 of that joint's range at the first
-        manipulation midpoint, and 0.116 with 36 reaching nodes; with it 0.072. The forces'
-        second differences at every manipulation node did as much for that solve, but the soft
-        tip pinch's J3 then wandered off to violations of 1e-2 and had not converged after 25
-        minutes, against 151 iterations with the onset alone.) The start torque
+        oscillation measures) weigh ``curvature_weight`` times the rate, and the start torque
         is drawn to gravity's at the start posture (the hand held still before t = 0; with
         damping a start torque off it sets the joints moving within I / D, faster than any
-        step). The torques' second differences stay within each phase: at the closure node the contact
+        step). The second differences stay within each phase: at the closure node the contact
         forces start to load the digits, so the torques turn there (a kink a hand makes), and
         the steps change length there (T_k / N_k to T_m / N_m, where a torque of constant slope
         has a second difference). Across it, refinement sharpened that kink at a growing cost
@@ -323,8 +315,6 @@ class Transcription:
         rate_lam = 0
         for j in range(p.nm):
             rate_lam += 0.5 * ca.sumsqr((lam[j + 1, :] - lam[j, :]) / lam_scale) / self.dtm
-        # the onset: the second difference at the closure node, with no force before it (lam_k = 0)
-        rate_lam += sc.curvature_weight * 0.5 * ca.sumsqr(lam[1, :] / lam_scale) / self.dtm
         prog.add_cost(p.smoothing[0] * rate_tau + p.smoothing[1] * rate_lam, "smoothing")
         for i, name in enumerate(names[1:], start=1):
             prog.add_cost(p.weights[i] * exprs[name], name)

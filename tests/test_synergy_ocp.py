@@ -132,7 +132,8 @@ def test_a_hand_without_santellos_joints_is_refused():
 
 
 @pytest.mark.parametrize("args, match", [(["--n-z", "15,0"], "--n-z '15,0'"), (["--n-z", "five"], "invalid literal"),
-                                         (["--hybrid", "30"], "--hybrid 30")])
+                                         (["--hybrid", "30"], "--hybrid 30"),
+                                         (["--kinematics", "independent"], "--kinematics independent needs --actuation")])
 def test_bad_sweep_arguments_are_named(args, match, capsys):
     from dmocc.cli import main
 

@@ -161,7 +161,7 @@ class GraspProblem:
         # a reach driven by synergies (thesis ch. 6, ``dmocc.ocp.joint_variables``): postural, at the
         # synergy nodes the fingers' joint angles are theta_start + B_z z_n (eq. 6.2-6.3, z_n the
         # amplitudes, summed increments); synergistic actuation, at the actuation nodes the
-        # fingers' torques are B_z sigma_n; the last ``hybrid`` reaching nodes independent (eq. 6.9)
+        # fingers' torques are tau_hold + B_z sigma_n; the last ``hybrid`` reaching nodes independent (eq. 6.9)
         self.synergy_basis, self.synergy_nodes, self.actuation_nodes = None, [], []
         if sc.synergies:
             syn = sc.synergies

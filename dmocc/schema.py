@@ -129,8 +129,8 @@ class SynergiesSpec(_Table):
     """``[synergies]``: the reach driven by the first ``n_z`` of Santello's synergies (thesis
     ch. 6): with ``kinematics = "synergies"`` the fingers' joint angles follow them from the
     start posture (postural synergies, eq. 6.2-6.3); with ``actuation = "synergies"`` the
-    fingers' torques are ``B_z sigma`` of ``n_z`` synergy torques (synergistic actuation,
-    [GBPM11]); the last ``hybrid`` reaching nodes before closure are independent (eq. 6.9)."""
+    fingers' torques are ``tau_hold + B_z sigma`` of ``n_z`` synergy torques about the torques
+    that hold the start posture (synergistic actuation, [GBPM11]); the last ``hybrid`` reaching nodes before closure are independent (eq. 6.9)."""
 
     n_z: Annotated[int, Field(strict=True, ge=1, le=15)]
     hybrid: Annotated[int, Field(strict=True, ge=0)] = 0

@@ -8,6 +8,8 @@ first ``n_z`` columns of Santello's matrix, :class:`synergies.santello.SynergyMa
 (the mount) and the torques stay independent, and the manipulation phase moves every joint;
 ``hybrid = K`` frees the fingers for the last ``K`` reaching nodes before closure (eq. 6.9).
 The joint angles the amplitudes set are not variables of the program (``dmocc.ocp.joint_variables``).
+With ``actuation = "synergies"`` the fingers' torques at those nodes are ``tau_hold + B_z sigma_n``
+of ``n_z`` synergy torques instead (with ``kinematics = "independent"`` the joint angles free).
 
 ``sweep(scenario, [15, 10, 5, 3, 2], hybrid=K, objective=...)`` solves the independent OCP
 (J0 from the kinematic guess, then ``objective`` from it), then the synergy OCP for each

@@ -121,7 +121,7 @@ def set_torque_bounds(problem, bounds: np.ndarray) -> None:
 
 def _synergy_sets(problem):
     """Per synergy-set block: the full name, the block of the synergy values, the mask, the
-    offset (the start posture; zero torque) and the joints the basis rows are taken for."""
+    offset (the start posture; the torques that hold it) and the joints the basis rows are taken for."""
     if problem.synergy_basis is None:
         return []
     return [("theta", AMPLITUDES, synergy_mask(problem), problem.theta_start, np.where(~problem.arm)[0]),

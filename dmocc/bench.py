@@ -150,7 +150,7 @@ def integrator(out_dir: str | Path | None = None, n_steps: int = 10_000, dt: flo
     report = {
         "model": model.name, "dt": dt, "steps": n_steps,
         "del_steps_per_second": n_steps / traj.solve_time,
-        "del_newton_iterations_mean": float(traj.iterations.mean()),
+        "del_newton_iterations_mean": float(traj.newton_iterations.mean()),
         "rk4_steps_per_second": n_steps / rk_time,
         "del_energy_error_max": float(np.max(np.abs(e_del))),
         "del_energy_drift_last_minus_first_tenth": float(e_del[-tenth:].mean() - e_del[:tenth].mean()),

@@ -187,9 +187,8 @@ def _solve(args: argparse.Namespace) -> int:
     print(solution.audit.summary())
     print(f"wrote {out}")
     if not solution.success:
-        worst = solution.worst_violation()
-        print(f"dmocc: solve failed ({solution.status}); worst constraint group {worst.get('group')!r} "
-              f"violated by {worst.get('amount', 0):.2e} at {worst.get('label')}", file=sys.stderr)
+        worst = solution.violations()[0] if solution.group_violations else "none"
+        print(f"dmocc: solve failed ({solution.status}); worst constraint group: {worst}", file=sys.stderr)
         return 1
     return 0
 

@@ -45,6 +45,8 @@ import casadi as ca
 import numpy as np
 
 from dmocc.polish import project
+from dmocc.results import (Violation, largest, read_result, violation_records, violations_from_records, worst_first,
+                           write_result)
 
 CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -79,21 +81,6 @@ class _Constraint:
     offset: int
     size: int
     call: tuple | None = None  # (function, its arguments) for a kept call
-
-
-@dataclass(frozen=True)
-class Violation:
-    """Largest violation of a constraint group: ``amount``, the ``label`` of the worst
-    constraint (e.g. "node 12") and the row within it."""
-
-    group: str
-    amount: float
-    label: str
-    row: int
-    count: int
-
-    def __str__(self) -> str:
-        return f"{self.group}: {self.amount:.3e} at {self.label} (row {self.row}; {self.count} constraints)"
 
 
 class _IterationStatus(ca.Callback):
@@ -159,7 +146,8 @@ class _IterationStatus(ca.Callback):
 
 @dataclass(eq=False)
 class MathematicalProgramResult:
-    """What a solve returns; the program itself is not changed by solving."""
+    """What a solve returns (the result protocol of ``dmocc.results``); it refers back to its
+    program only to evaluate expressions (``value``), which a loaded result cannot."""
 
     success: bool
     status: str
@@ -186,19 +174,47 @@ class MathematicalProgramResult:
         name = var if isinstance(var, str) else getattr(var, "_dmocc_name", None)
         if name is not None and name in self.values:
             return self.values[name]
-        if isinstance(var, (ca.SX, ca.MX)) and self.evaluator is not None:
+        if isinstance(var, (ca.SX, ca.MX)):
+            if self.evaluator is None:
+                raise KeyError("a loaded result evaluates variables by name only; for an expression, "
+                               "program.evaluate(result.x).value(expression)")
             return self.evaluator(var)
         raise KeyError(f"unknown variable {var!r}; variables: {sorted(self.values)}")
 
     def violations(self) -> list[Violation]:
         """Largest violation per constraint group, worst first."""
-        return sorted(self.group_violations, key=lambda v: -v.amount)
+        return worst_first(self.group_violations)
 
+    @property
     def max_violation(self) -> float:
-        return max((v.amount for v in self.group_violations), default=0.0)
+        return largest(self.group_violations)
 
     def cost_breakdown(self) -> dict[str, float]:
         return dict(self.cost_terms)
+
+    def save(self, directory: str | Path) -> Path:
+        """Write the result to ``directory`` (``dmocc.results.write_result``): the variables by
+        name, ``x`` and the multipliers in ``arrays.npz``."""
+        meta = {"success": self.success, "status": self.status, "solver": self.solver, "cost": self.cost,
+                "iterations": self.iterations, "solve_time": self.solve_time, "cost_terms": self.cost_terms,
+                "violations": violation_records(self.violations()), "timings": self.timings,
+                "converged": self.converged}
+        arrays = {"x": self.x, "lam_g": self.lam_g, "lam_x": self.lam_x,
+                  **{f"var/{k}": v for k, v in self.values.items()}}
+        return write_result(directory, _FORMAT, meta, arrays)
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "MathematicalProgramResult":
+        meta, arrays = read_result(directory, _FORMAT, ("success", "status", "solver", "cost", "iterations",
+                                                        "solve_time", "cost_terms", "violations"))
+        return cls(bool(meta["success"]), meta["status"], meta["solver"], float(meta["cost"]),
+                   int(meta["iterations"]), float(meta["solve_time"]), arrays["x"], arrays["lam_g"],
+                   {k[4:]: v for k, v in arrays.items() if k.startswith("var/")}, dict(meta["cost_terms"]),
+                   violations_from_records(meta["violations"]), arrays["lam_x"], dict(meta.get("timings", {})),
+                   bool(meta.get("converged", False)))
+
+
+_FORMAT = "dmocc-program-result/1"
 
 
 class MathematicalProgram:

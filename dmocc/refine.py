@@ -250,14 +250,15 @@ def _saved_level(out, level: int, problem, objective: str, log):
     solution of ``objective`` for this level's problem (same scenario digest), audited again;
     else None."""
     from dmocc.audit import audit
-    from dmocc.solution import GraspSolution, SolutionFileError
+    from dmocc.results import ResultFileError
+    from dmocc.solution import GraspSolution
 
     path = Path(out) / f"level_{level}" if out is not None else None
     if path is None or not (path / "metadata.json").is_file():
         return None
     try:
         sol = GraspSolution.load(path)
-    except SolutionFileError as err:
+    except ResultFileError as err:
         log(f"[level {level}] {err}: solving it again")
         return None
     if sol.scenario_digest != problem.scenario.digest or sol.objective != objective or not sol.success:

@@ -22,13 +22,15 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from dmocc.contacts import Contact, contact_constraints
 from dmocc.lagrangian import damping_velocity, hand_mechanics, internal_constraints, momentum_maps, object_mechanics
+from dmocc.results import Violation, array_value, largest, read_result, violation_records, write_result
 
 
 class StepConvergenceError(RuntimeError):
@@ -42,16 +44,18 @@ class StepConvergenceError(RuntimeError):
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """A simulated motion; arrays are time-first.
+    """A simulated motion (the result protocol of ``dmocc.results``); arrays are time-first.
 
     ``t`` (N+1); ``q`` director configurations (N+1, nq); ``theta`` Pinocchio
     configurations (N+1, nq_pin); ``nu`` generalised velocities from the
     discrete Legendre transform (N+1, nu); ``tau`` torques per interval (N, nu);
     ``kinetic``, ``potential``, ``energy`` (N+1, J, hand plus object);
     ``linear_momentum``, ``angular_momentum`` (N+1, 3, about the origin, from
-    the discrete momenta); ``residual`` and ``iterations`` per step (N);
-    ``q_obj`` (N+1, 12) and ``lam`` (N, n_lambda: multipliers of the contact
-    constraints at nodes 0..N-1) when an object is held.
+    the discrete momenta); ``residual`` (the DEL residual's norm after Newton's method) and
+    ``newton_iterations`` per step (N); ``q_obj`` (N+1, 12) and ``lam`` (N, n_lambda:
+    multipliers of the contact constraints at nodes 0..N-1) when an object is held.
+    A trajectory exists only for steps that converged (else ``StepConvergenceError``), so
+    ``success`` is always true; ``iterations`` counts Newton iterations over all steps.
     """
 
     dt: float
@@ -65,11 +69,34 @@ class Trajectory:
     linear_momentum: np.ndarray
     angular_momentum: np.ndarray
     residual: np.ndarray
-    iterations: np.ndarray
+    newton_iterations: np.ndarray
     q_obj: np.ndarray | None = None
     lam: np.ndarray | None = None
     contacts: tuple[Contact, ...] = field(default_factory=tuple)
     solve_time: float = 0.0
+
+    ARRAYS = ("t", "q", "theta", "nu", "tau", "kinetic", "potential", "linear_momentum", "angular_momentum",
+              "residual", "newton_iterations", "q_obj", "lam")
+    success = True
+
+    @property
+    def status(self) -> str:
+        return f"simulated {self.n_steps} steps of {self.dt:g} s"
+
+    @property
+    def iterations(self) -> int:
+        return int(np.sum(self.newton_iterations))
+
+    def violations(self) -> list[Violation]:
+        """The DEL residual's largest norm over the steps (one group)."""
+        if not self.n_steps:
+            return []
+        n = int(np.argmax(self.residual))
+        return [Violation("DEL residual", float(self.residual[n]), f"step {n}", n, self.n_steps)]
+
+    @property
+    def max_violation(self) -> float:
+        return largest(self.violations())
 
     @property
     def energy(self) -> np.ndarray:
@@ -78,6 +105,11 @@ class Trajectory:
     @property
     def n_steps(self) -> int:
         return len(self.t) - 1
+
+    def value(self, name: str) -> np.ndarray:
+        """One of the arrays (``ARRAYS``, or ``energy``) by name."""
+        arrays = {k: getattr(self, k) for k in (*self.ARRAYS, "energy") if getattr(self, k) is not None}
+        return array_value(arrays, name, "the trajectory")
 
     def contact_forces(self) -> list[np.ndarray]:
         """Per contact, the force the digit exerts on the object (N, 3) in the world frame
@@ -88,6 +120,26 @@ class Trajectory:
                 out.append(self.lam[:, k:k + 3])
             k += c.rows
         return out
+
+    def save(self, directory: str | Path) -> Path:
+        """Write the trajectory to ``directory`` (``dmocc.results.write_result``): the arrays,
+        and the contacts as records."""
+        meta = {"dt": self.dt, "success": True, "status": self.status, "iterations": self.iterations,
+                "solve_time": self.solve_time, "violations": violation_records(self.violations()),
+                "contacts": [asdict(c) for c in self.contacts]}
+        return write_result(directory, _FORMAT, meta, {k: getattr(self, k) for k in self.ARRAYS
+                                                       if getattr(self, k) is not None})
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "Trajectory":
+        meta, arrays = read_result(directory, _FORMAT, ("dt", "contacts", "solve_time"))
+        contacts = tuple(Contact(**{k: tuple(v) if isinstance(v, list) else v for k, v in c.items()})
+                         for c in meta["contacts"])
+        return cls(float(meta["dt"]), **{k: arrays.get(k) for k in cls.ARRAYS}, contacts=contacts,
+                   solve_time=float(meta["solve_time"]))
+
+
+_FORMAT = "dmocc-trajectory/1"
 
 
 def _as_tau(tau, n_steps: int, nu: int):

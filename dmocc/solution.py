@@ -12,15 +12,15 @@ warm starts. A failed solve is saved the same way, with
 
 from __future__ import annotations
 
-import json
 import os
 import platform
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from dmocc.results import (Violation, array_value, largest, read_result, violation_records, violations_from_records,
+                           worst_first, write_result)
 from hand_models.rotations import director_rotation
 
 
@@ -34,7 +34,9 @@ def _versions() -> dict:
 
 @dataclass
 class GraspSolution:
-    """One solve of a grasp scenario. ``variables`` holds the unknowns by name."""
+    """One solve of a grasp scenario (the result protocol of ``dmocc.results``).
+    ``variables`` holds the unknowns by name, ``derived`` the time grid, configurations,
+    contact forces and rotations per step computed from them."""
 
     scenario: str
     scenario_digest: str
@@ -45,7 +47,7 @@ class GraspSolution:
     iterations: int
     solve_time: float
     objectives: dict[str, float]
-    violations: list[dict]
+    group_violations: list[Violation]
     variables: dict[str, np.ndarray]
     derived: dict[str, np.ndarray] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
@@ -71,8 +73,7 @@ class GraspSolution:
             iterations=result.iterations,
             solve_time=result.solve_time,
             objectives=problem.evaluate_objectives(result.x),
-            violations=[{"group": v.group, "amount": v.amount, "label": v.label, "row": v.row, "count": v.count}
-                        for v in result.violations()],
+            group_violations=result.violations(),
             variables=values,
         )
         sol.derived = derive(problem, values)
@@ -101,21 +102,27 @@ class GraspSolution:
         t = self.variables["T"]
         return float(t[0]), float(t[1])
 
+    def violations(self) -> list[Violation]:
+        """Largest violation per constraint group, worst first."""
+        return worst_first(self.group_violations)
+
     @property
     def max_violation(self) -> float:
-        return max((v["amount"] for v in self.violations), default=0.0)
+        return largest(self.group_violations)
 
-    def worst_violation(self) -> dict:
-        return max(self.violations, key=lambda v: v["amount"]) if self.violations else {}
+    def value(self, name: str) -> np.ndarray:
+        """An unknown (``theta``, ``tau``, ``lam``, ...) or a derived array (``t``, ``q_obj``,
+        ``contact_forces``, ...) by name."""
+        return array_value({**self.derived, **self.variables}, name, f"the solution of {self.scenario} / {self.objective}")
 
     def summary(self) -> str:
         tk, tm = self.durations
-        worst = self.worst_violation()
+        worst = self.violations()[0] if self.group_violations else None
         lines = [f"{self.scenario} / {self.objective}: {'success' if self.success else 'FAILED'} ({self.status}), "
                  f"{self.iterations} iterations, {self.solve_time:.2f} s",
                  f"  T_k = {tk:.4f} s, T_m = {tm:.4f} s; " +
                  ", ".join(f"{k} = {v:.4g}" for k, v in self.objectives.items() if k != "J0"),
-                 f"  largest violation: {worst.get('group')} {worst.get('amount', 0):.2e} at {worst.get('label')}"]
+                 f"  largest violation: {worst if worst else 'none'}"]
         obj_step, joint_step = self.largest_step_rotations()
         lines.append(f"  largest rotation per time step: object {np.degrees(obj_step):.0f} deg, joint "
                      f"{np.degrees(joint_step):.0f} deg" +
@@ -136,55 +143,30 @@ class GraspSolution:
 
     # ------------------------------------------------------------------ files
     def save(self, directory: str | Path) -> Path:
-        """Write the solution to ``directory`` (created); returns the path."""
-        out = Path(directory)
-        out.mkdir(parents=True, exist_ok=True)
+        """Write the solution to ``directory`` (created; ``dmocc.results.write_result``)."""
         meta = {k: getattr(self, k) for k in ("scenario", "scenario_digest", "objective", "success", "status",
-                                              "solver", "iterations", "solve_time", "objectives", "violations",
-                                              "info")}
+                                              "solver", "iterations", "solve_time", "objectives", "info")}
+        meta["violations"] = violation_records(self.violations())
         meta["durations"] = list(self.durations)
-        meta["format"] = "dmocc-grasp-solution/1"
-        tmp = out / "metadata.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=2, default=_json_default))
         arrays = {f"var/{k}": v for k, v in self.variables.items()}
         arrays.update({f"derived/{k}": v for k, v in self.derived.items()})
         arrays.update({f"multipliers/{k}": v for k, v in self.multipliers.items()})
-        with open(out / "arrays.npz.tmp", "wb") as f:
-            np.savez_compressed(f, **arrays)
-        (out / "arrays.npz.tmp").replace(out / "arrays.npz")
-        tmp.replace(out / "metadata.json")  # last: a directory with metadata.json is complete
-        return out
+        return write_result(directory, FORMAT, meta, arrays)
 
     @classmethod
     def load(cls, directory: str | Path) -> "GraspSolution":
-        path = Path(directory)
-        meta_file = path / "metadata.json"
-        if not meta_file.is_file():
-            raise FileNotFoundError(f"{path} is not a saved grasp solution (no metadata.json)")
-        try:
-            meta = json.loads(meta_file.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
-            raise SolutionFileError(f"{meta_file}: not a complete JSON file ({err})") from None
         keys = ("scenario", "scenario_digest", "objective", "success", "status", "solver", "iterations",
                 "solve_time", "objectives", "violations")
-        missing = [k for k in keys if k not in meta]
-        if missing:
-            raise SolutionFileError(f"{meta_file}: not a grasp solution's metadata (no {', '.join(missing)})")
-        arrays = path / "arrays.npz"
-        try:
-            with np.load(arrays) as data:
-                variables = {k[4:]: data[k] for k in data.files if k.startswith("var/")}
-                derived = {k[8:]: data[k] for k in data.files if k.startswith("derived/")}
-                multipliers = {k[12:]: data[k] for k in data.files if k.startswith("multipliers/")}
-        except FileNotFoundError:
-            raise SolutionFileError(f"{arrays}: missing (the solution's arrays)") from None
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-            raise SolutionFileError(f"{arrays}: unreadable, perhaps cut short ({type(err).__name__}: {err})") from None
-        return cls(*(meta[k] for k in keys), variables, derived, meta.get("info", {}), multipliers)
+        meta, arrays = read_result(directory, FORMAT, keys)
+
+        def part(prefix):
+            return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+        return cls(*(meta[k] for k in keys[:-1]), violations_from_records(meta["violations"]), part("var/"),
+                   part("derived/"), meta.get("info", {}), part("multipliers/"))
 
 
-class SolutionFileError(ValueError):
-    """A solution directory whose files cannot be read (the message names the file)."""
+FORMAT = "dmocc-grasp-solution/1"
 
 
 def writable_directory(directory: str | Path) -> Path:
@@ -201,14 +183,6 @@ def writable_directory(directory: str | Path) -> Path:
     except OSError as err:
         raise PermissionError(f"--out {out}: cannot write there ({err.strerror or err})") from None
     return out
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
 # A step that turns a body by alpha carries the discrete momentum of sin(alpha) / h in the

@@ -65,13 +65,14 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
     iterations per solve. A solution of this problem and objective saved in ``out/<label>``
     by an earlier run is taken as it is (its time and iterations as recorded)."""
     from dmocc.audit import audit
-    from dmocc.solution import GraspSolution, SolutionFileError
+    from dmocc.results import ResultFileError
+    from dmocc.solution import GraspSolution
 
     path = _path(out, label)
     if path is not None and (path / "metadata.json").is_file():
         try:
             saved = GraspSolution.load(path)
-        except SolutionFileError:
+        except ResultFileError:
             saved = None
         if saved is not None and saved.scenario_digest == problem.scenario.digest and saved.objective == objective:
             saved.audit = audit(saved, problem.model)

@@ -50,11 +50,14 @@ minimises J2 with the gaps as equality constraints and the gaps at node N - 2 be
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from dmocc.program import MathematicalProgram
+from dmocc.results import (Violation, array_value, largest, read_result, violation_records, violations_from_records,
+                           worst_first, write_result)
 from hand_models import load_hand
 from synergies.santello import SynergyMap
 
@@ -110,7 +113,8 @@ KINEMATICS = ("synergy", "independent", "hybrid")
 
 @dataclass
 class ClosureResult:
-    """A solved closure: objective values (J1 in m^2), success, the postures and contacts."""
+    """A solved closure (the result protocol of ``dmocc.results``): objective values (J1 in
+    m^2), success, the postures and contacts."""
 
     grasp: str
     kinematics: str
@@ -127,10 +131,11 @@ class ClosureResult:
     q: np.ndarray                 # (N + 1, nq_director)
     rho: np.ndarray               # (n_c, 3)
     contact_points: np.ndarray    # (n_c, 3) world
-    max_violation: float
+    group_violations: list[Violation]
     info: dict = field(default_factory=dict)
 
     CLOSED_J1 = 1e-10  # m^2: a gap of 10 micrometres at most (thesis: about 1e-12)
+    ARRAYS = ("thetas", "q", "rho", "contact_points")
 
     @property
     def closed(self) -> bool:
@@ -138,8 +143,43 @@ class ClosureResult:
         hybrid problem say too) with every other constraint satisfied to 1e-6 (clearance
         rows in cm: 10 nm; posture chain in rad; the joint limits are bounds, which IPOPT
         keeps)."""
-        others = [v for g, v in self.info.get("violations", {}).items() if g != "gap closure"]
-        return self.J1 < self.CLOSED_J1 and max(others, default=self.max_violation) < 1e-6
+        others = [v.amount for v in self.group_violations if v.group != "gap closure"]
+        return self.J1 < self.CLOSED_J1 and max(others, default=0.0) < 1e-6
+
+    def violations(self) -> list[Violation]:
+        """Largest violation per constraint group, worst first."""
+        return worst_first(self.group_violations)
+
+    @property
+    def max_violation(self) -> float:
+        return largest(self.group_violations)
+
+    def value(self, name: str) -> np.ndarray:
+        """``thetas``, ``q``, ``rho``, ``contact_points`` or one of the closure program's
+        variables (``z1``, ``fingers3``, ``radius``, ...) by name."""
+        arrays = {**self.info.get("values", {}), **{k: getattr(self, k) for k in self.ARRAYS}}
+        return array_value(arrays, name, f"the {self.kinematics} closure of {self.grasp} (n_z = {self.n_z})")
+
+    def save(self, directory: str | Path) -> Path:
+        """Write the result to ``directory`` (``dmocc.results.write_result``)."""
+        meta = {k: getattr(self, k) for k in ("grasp", "kinematics", "n_z", "objective", "success", "status",
+                                              "iterations", "solve_time", "J1", "J2", "radius")}
+        meta["violations"] = violation_records(self.violations())
+        arrays = {k: getattr(self, k) for k in self.ARRAYS}
+        arrays.update({f"var/{k}": np.asarray(v) for k, v in self.info.get("values", {}).items()})
+        return write_result(directory, _FORMAT, meta, arrays)
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "ClosureResult":
+        keys = ("grasp", "kinematics", "n_z", "objective", "success", "status", "iterations", "solve_time", "J1",
+                "J2", "radius")
+        meta, arrays = read_result(directory, _FORMAT, (*keys, "violations"))
+        values = {k[4:]: v for k, v in arrays.items() if k.startswith("var/")}
+        return cls(*(meta[k] for k in keys), *(arrays[k] for k in cls.ARRAYS),
+                   violations_from_records(meta["violations"]), {"values": values})
+
+
+_FORMAT = "dmocc-closure-result/1"
 
 
 class ClosureProblem:
@@ -402,11 +442,9 @@ class ClosureProblem:
         return ClosureResult(self.grasp.name, kinematics, n_z, objective, bool(result.success), result.status,
                              result.iterations, result.solve_time, float(J.ravel()[0]), float(J.ravel()[1]),
                              float(result.values["radius"][0]), thetas, qs,
-                             np.asarray(result.values["rho"]).reshape(self.nc, 3), pts, result.max_violation(),
+                             np.asarray(result.values["rho"]).reshape(self.nc, 3), pts, result.violations(),
                              {"x": np.asarray(result.x).ravel(), "values": result.values,
-                              "q_final_nlp": q_last.ravel(),
-                              "violations": {v.group: v.amount for v in result.violations()},
-                              "worst": str(result.violations()[0]) if result.violations() else ""})
+                              "q_final_nlp": q_last.ravel()})
 
     def problem_size(self, kinematics: str, n_z: int = 15) -> int:
         """Size of the reduced unknown vector X_red of thesis table 6.3 (posture increments

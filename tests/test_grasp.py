@@ -40,7 +40,7 @@ def test_node_residual_is_the_thesis_del_equation(rng):
 def test_feasibility_solve_satisfies_every_group(tip_pinch):
     problem, sol = tip_pinch
     assert sol.success, sol.summary()
-    assert sol.max_violation <= 1e-8, sol.worst_violation()
+    assert sol.max_violation <= 1e-8, sol.violations()[:1]
 
 
 def test_solution_is_physical(tip_pinch):

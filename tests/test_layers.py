@@ -13,7 +13,7 @@ PACKAGES = ("hand_models", "dmocc", "quality", "synergies")
 # (layer, module patterns), lowest first; a module may import its own layer and the ones below
 LAYERS = [
     ("hand models", ["hand_models.*"]),
-    ("mechanics", ["dmocc.extras", "dmocc.lagrangian", "dmocc.contacts", "dmocc.simulate", "dmocc.checks"]),
+    ("mechanics", ["dmocc.results", "dmocc.extras", "dmocc.lagrangian", "dmocc.contacts", "dmocc.simulate", "dmocc.checks"]),
     ("program", ["dmocc.program", "dmocc.derivatives", "dmocc.compiled", "dmocc.polish"]),
     ("grasp analysis", ["quality.*", "synergies.santello", "synergies.closure"]),
     ("ocp", ["dmocc.schema", "dmocc.scenario", "dmocc.ocp.*", "dmocc.solution", "dmocc.audit",

@@ -70,5 +70,5 @@ def test_an_acceptable_ipopt_stop_is_polished_to_the_tolerance():
                               "acceptable_iter": 1})
     assert res.status.startswith("Solved_To_Acceptable_Level, polished")
     assert res.success
-    assert res.max_violation() < 1e-9
+    assert res.max_violation < 1e-9
     assert np.allclose(res.value(x), [1.0, 0.0], atol=1e-2)

@@ -25,7 +25,7 @@ def test_solution_of_an_analytic_projection(solver, symbolic):
     assert result.success
     np.testing.assert_allclose(result.value(x), [0.0, 1.0, 0.25], atol=1e-6)
     assert result.cost == pytest.approx(1.0 + 1.0 + 0.0625, abs=1e-6)
-    assert result.max_violation() < 1e-8
+    assert result.max_violation < 1e-8
     assert result.cost_breakdown() == {"distance": pytest.approx(result.cost)}
 
 

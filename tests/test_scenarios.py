@@ -71,7 +71,7 @@ def test_scenario_is_feasible_from_its_default_guess(name, request):
         problem = GraspProblem(load(name))
         sol = problem.solve("J0")
     assert sol.success, sol.summary()
-    assert sol.max_violation <= 1e-8, sol.worst_violation()
+    assert sol.max_violation <= 1e-8, sol.violations()[:1]
     assert np.all(sol.derived["normal_force"][1:] < 0)  # zero at closure, then pushing
     report = audit(sol, problem.model)  # no geometry of the hand in the object, at any node or between
     assert report.check("penetration").passed and report.check("contact patch penetration").passed, report.summary()

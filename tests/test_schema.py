@@ -237,7 +237,8 @@ def test_a_bad_out_fails_before_the_solve(tmp_path, capsys):
 
 
 def test_a_damaged_solution_directory_names_the_file(tip_pinch_j0, tmp_path, capsys):
-    from dmocc.solution import GraspSolution, SolutionFileError
+    from dmocc.results import ResultFileError
+    from dmocc.solution import GraspSolution
 
     _, sol = tip_pinch_j0
     cut_arrays, cut_meta = sol.save(tmp_path / "arrays"), sol.save(tmp_path / "meta")
@@ -245,9 +246,9 @@ def test_a_damaged_solution_directory_names_the_file(tip_pinch_j0, tmp_path, cap
     (cut_arrays / "arrays.npz").write_bytes(data[: len(data) // 2])
     text = (cut_meta / "metadata.json").read_text()
     (cut_meta / "metadata.json").write_text(text[: len(text) // 2])
-    with pytest.raises(SolutionFileError, match=r"arrays/arrays.npz: unreadable, perhaps cut short"):
+    with pytest.raises(ResultFileError, match=r"arrays/arrays.npz: unreadable, perhaps cut short"):
         GraspSolution.load(cut_arrays)
-    with pytest.raises(SolutionFileError, match=r"meta/metadata.json: not a complete JSON file"):
+    with pytest.raises(ResultFileError, match=r"meta/metadata.json: not a complete JSON file"):
         GraspSolution.load(cut_meta)
     assert main(["audit", str(cut_arrays)]) == 2
     assert "arrays.npz: unreadable" in capsys.readouterr().err

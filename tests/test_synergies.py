@@ -124,10 +124,11 @@ def test_hybrid_kinematics_close_where_two_synergies_do_not(grasp):
     pure = problem.solve("synergy", 2, "J1+J2")
     assert not pure.closed and pure.J1 > 1e-9, pure.J1
     hybrid = problem.solve("hybrid", 2, "J2", initial_guess=pure, options={"max_iter": 1000})
-    assert hybrid.closed, (hybrid.J1, hybrid.info["worst"], hybrid.status)
+    assert hybrid.closed, (hybrid.J1, hybrid.violations()[:1], hybrid.status)
     assert min(penetration(problem, hybrid).values()) > -1e-3
     # the synergy phase did the reaching: the gaps at node N - 2 are below 1 mm
-    assert hybrid.info["violations"].get("gap at the end of the synergy phase", 0.0) < 1e-6
+    assert max((v.amount for v in hybrid.violations() if v.group == "gap at the end of the synergy phase"),
+               default=0.0) < 1e-6
 
 
 def test_synergies_command_writes_the_tables_and_reports_each_solve(tmp_path, capsys):

@@ -21,7 +21,7 @@ import numpy as np
 
 from dmocc.results import (Violation, array_value, largest, read_result, violation_records, violations_from_records,
                            worst_first, write_result)
-from hand_models.rotations import director_rotation
+from hand_models.rotations import director_rotation, log_so3
 
 
 def _versions() -> dict:
@@ -195,7 +195,7 @@ def step_rotations(q_obj: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np
     """Per time step: the object's rotation angle (rad, from its director configurations,
     one row per node) and each joint's angle change (rad, one row per node)."""
     rot = [director_rotation(q) for q in q_obj]
-    obj = np.array([np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0)) for a, b in zip(rot, rot[1:])])
+    obj = np.array([np.linalg.norm(log_so3(a.T @ b)) for a, b in zip(rot, rot[1:])])
     return obj, np.abs(np.diff(theta, axis=0))
 
 

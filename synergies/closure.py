@@ -59,6 +59,7 @@ from dmocc.program import MathematicalProgram
 from dmocc.results import (Violation, array_value, largest, read_result, violation_records, violations_from_records,
                            worst_first, write_result)
 from hand_models import load_hand
+from hand_models.contact_geometry import CylinderSurface, digit_point
 from synergies.santello import SynergyMap
 
 START_POSTURES = ("mean", "reference")  # Santello's mean posture, or the hand's reference (flat) posture
@@ -249,10 +250,11 @@ class ClosureProblem:
         # from the start by the accumulated increment: q_n = Fd(u_1 + ... + u_n, q_0)
         self.q_nodes = {n: model.Fd(self.map.B_w @ self.wrist[n] + E @ self.fingers[n - 1], ca.DM(q0))
                         for n in self.key_nodes}
+        self.surfaces = [CylinderSurface(*b.cylinder) for b in self.bodies]
         for c, b in enumerate(self.bodies):
-            r, h = b.cylinder
+            h = self.surfaces[c].half_length
             rc = self.rho[c, :].T
-            prog.add_constraint(rc[0] ** 2 + rc[1] ** 2 - r**2, group="digit surface", label=b.link)
+            prog.add_constraint(self.surfaces[c].surface_row(rc), group="digit surface", label=b.link)
             prog.add_constraint(ca.vertcat(rc[2], _PALMAR * rc[1]), [-0.9 * h, 0.0], [0.9 * h, np.inf],
                                 group="digit surface limits", label=b.link)
         self.p_clear = prog.new_parameters("digit_clearance", (1,), 1.0)
@@ -314,8 +316,7 @@ class ClosureProblem:
     def _point(self, q, c: int):
         b = self.bodies[c]
         qb = q[12 * b.index:12 * b.index + 12]
-        rc = self.rho[c, :].T
-        return qb[0:3] + rc[0] * qb[3:6] + rc[1] * qb[6:9] + rc[2] * qb[9:12], qb
+        return digit_point(qb, self.rho[c, :].T), qb
 
     def _clearance(self, q):
         """Distance from the object of five points (ends, middle, quarters) on the axis of every
@@ -344,16 +345,15 @@ class ClosureProblem:
         centre = np.asarray(self.grasp.centre, float)
         axis = np.asarray(self.grasp.axis, float) / np.linalg.norm(self.grasp.axis)
         J1, J2, gaps = 0, 0, []
-        for c, b in enumerate(self.bodies):
+        for c in range(len(self.bodies)):
             x, qb = self._point(q, c)
             d = x - centre
             if self.grasp.shape == "cylinder":
                 d = d - ca.dot(d, axis) * axis  # from the axis, radially
             dist = ca.sqrt(ca.sumsqr(d) + 1e-18)
             g = d * (1 - self.radius / dist)  # surface point to contact point
-            rc = self.rho[c, :].T
-            n = rc[0] * qb[3:6] + rc[1] * qb[6:9]  # outward normal of the digit cylinder (length r)
-            cos = ca.dot(d, n) / (dist * b.cylinder[0])
+            n = self.surfaces[c].normal(qb, self.rho[c, :].T)  # the digit cylinder's outward unit normal
+            cos = ca.dot(d, n) / dist
             J1 = J1 + ca.sumsqr(g)
             J2 = J2 + (1 + cos) ** 2
             gaps.append(g)

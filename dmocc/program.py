@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from dmocc.polish import project
-from dmocc.results import (Violation, largest, read_result, violation_records, violations_from_records, worst_first,
+from dmocc.results import (GroupViolations, Violation, read_result, violation_records, violations_from_records,
                            write_result)
 
 CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
@@ -145,7 +145,7 @@ class _IterationStatus(ca.Callback):
 
 
 @dataclass(eq=False)
-class MathematicalProgramResult:
+class MathematicalProgramResult(GroupViolations):
     """What a solve returns (the result protocol of ``dmocc.results``); it refers back to its
     program only to evaluate expressions (``value``), which a loaded result cannot."""
 
@@ -180,14 +180,6 @@ class MathematicalProgramResult:
                                "program.evaluate(result.x).value(expression)")
             return self.evaluator(var)
         raise KeyError(f"unknown variable {var!r}; variables: {sorted(self.values)}")
-
-    def violations(self) -> list[Violation]:
-        """Largest violation per constraint group, worst first."""
-        return worst_first(self.group_violations)
-
-    @property
-    def max_violation(self) -> float:
-        return largest(self.group_violations)
 
     def cost_breakdown(self) -> dict[str, float]:
         return dict(self.cost_terms)

@@ -62,13 +62,23 @@ class Result(Protocol):
     def save(self, directory: str | Path) -> Path: ...
 
 
+class GroupViolations:
+    """``violations()`` and ``max_violation`` of a result that keeps its largest violation per
+    constraint group in ``group_violations`` (a list of :class:`Violation`)."""
+
+    group_violations: list[Violation]
+
+    def violations(self) -> list[Violation]:
+        """Largest violation per constraint group, worst first."""
+        return sorted(self.group_violations, key=lambda v: -v.amount)
+
+    @property
+    def max_violation(self) -> float:
+        return largest(self.group_violations)
+
+
 class ResultFileError(ValueError):
     """A result directory whose files cannot be read (the message names the file)."""
-
-
-def worst_first(violations) -> list[Violation]:
-    """``violations`` sorted by amount, largest first."""
-    return sorted(violations, key=lambda v: -v.amount)
 
 
 def largest(violations) -> float:

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dmocc.results import (Violation, array_value, largest, read_result, violation_records, violations_from_records,
-                           worst_first, write_result)
+from dmocc.results import (GroupViolations, Violation, array_value, read_result, violation_records,
+                           violations_from_records, write_result)
 from hand_models.rotations import director_rotation, log_so3
 
 
@@ -33,7 +33,7 @@ def _versions() -> dict:
 
 
 @dataclass
-class GraspSolution:
+class GraspSolution(GroupViolations):
     """One solve of a grasp scenario (the result protocol of ``dmocc.results``).
     ``variables`` holds the unknowns by name, ``derived`` the time grid, configurations,
     contact forces and rotations per step computed from them."""
@@ -101,14 +101,6 @@ class GraspSolution:
         """Reaching and manipulation phase durations T_k, T_m (s)."""
         t = self.variables["T"]
         return float(t[0]), float(t[1])
-
-    def violations(self) -> list[Violation]:
-        """Largest violation per constraint group, worst first."""
-        return worst_first(self.group_violations)
-
-    @property
-    def max_violation(self) -> float:
-        return largest(self.group_violations)
 
     def value(self, name: str) -> np.ndarray:
         """An unknown (``theta``, ``tau``, ``lam``, ...) or a derived array (``t``, ``q_obj``,

@@ -56,8 +56,8 @@ import casadi as ca
 import numpy as np
 
 from dmocc.program import MathematicalProgram
-from dmocc.results import (Violation, array_value, largest, read_result, violation_records, violations_from_records,
-                           worst_first, write_result)
+from dmocc.results import (GroupViolations, Violation, array_value, read_result, violation_records,
+                           violations_from_records, write_result)
 from hand_models import load_hand
 from hand_models.contact_geometry import CylinderSurface, digit_point
 from synergies.santello import SynergyMap
@@ -113,7 +113,7 @@ KINEMATICS = ("synergy", "independent", "hybrid")
 
 
 @dataclass
-class ClosureResult:
+class ClosureResult(GroupViolations):
     """A solved closure (the result protocol of ``dmocc.results``): objective values (J1 in
     m^2), success, the postures and contacts."""
 
@@ -146,14 +146,6 @@ class ClosureResult:
         keeps)."""
         others = [v.amount for v in self.group_violations if v.group != "gap closure"]
         return self.J1 < self.CLOSED_J1 and max(others, default=0.0) < 1e-6
-
-    def violations(self) -> list[Violation]:
-        """Largest violation per constraint group, worst first."""
-        return worst_first(self.group_violations)
-
-    @property
-    def max_violation(self) -> float:
-        return largest(self.group_violations)
 
     def value(self, name: str) -> np.ndarray:
         """``thetas``, ``q``, ``rho``, ``contact_points`` or one of the closure program's

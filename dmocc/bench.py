@@ -392,7 +392,7 @@ def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
 
     LocalCluster = require("distributed", "dmocc bench runner").LocalCluster
 
-    from dmocc.runner import STUDY_DIR, run_study
+    from dmocc.runner import STUDY_DIR, run_study_file
 
     text = (STUDY_DIR / "thumb_monte_carlo.toml").read_text().replace("n = 24", f"n = {n_tasks}")
     times = {}
@@ -401,14 +401,14 @@ def runner(out_dir: str | Path | None = None, n_tasks: int = 10) -> dict:
         study.write_text(text)
         for label, kwargs in (("pool_1", {"workers": 1}), ("pool_2", {"workers": 2})):
             t0 = time.perf_counter()
-            run_study(study, Path(tmp) / label, echo=lambda s: None, **kwargs)
+            run_study_file(study, Path(tmp) / label, echo=lambda s: None, **kwargs)
             times[label] = time.perf_counter() - t0
             print(f"  {label}: {times[label]:.1f} s for {n_tasks} tasks", flush=True)
         t0 = time.perf_counter()
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
             times["dask_startup"] = time.perf_counter() - t0
             t1 = time.perf_counter()
-            run_study(study, Path(tmp) / "dask", scheduler=cluster.scheduler_address, echo=lambda s: None)
+            run_study_file(study, Path(tmp) / "dask", scheduler=cluster.scheduler_address, echo=lambda s: None)
             times["dask_2"] = time.perf_counter() - t1
         print(f"  dask_2: {times['dask_2']:.1f} s (cluster start-up {times['dask_startup']:.1f} s)", flush=True)
     report = {**times, "n_tasks": n_tasks, "speedup_2_over_1": times["pool_1"] / times["pool_2"],
@@ -429,7 +429,7 @@ def study(scenario: str = "tip_pinch_hard", draws: int = 8, objectives: tuple[st
     import tempfile
 
     from dmocc.compiled import cache_dir, compiler
-    from dmocc.runner import run_study
+    from dmocc.runner import run_study_file
     from dmocc.scenario import load
 
     mass = float(load(scenario).object["mass"])
@@ -443,7 +443,7 @@ def study(scenario: str = "tip_pinch_hard", draws: int = 8, objectives: tuple[st
         study_file = Path(tmp) / "bench_study.toml"
         study_file.write_text(text)
         t0 = time.perf_counter()
-        rows = run_study(study_file, Path(tmp) / "out", workers=workers,
+        rows = run_study_file(study_file, Path(tmp) / "out", workers=workers,
                          echo=lambda line: print("  " + line, flush=True))  # the runner's progress, ETA
         wall = time.perf_counter() - t0
     compiled = len(set(cache_dir().glob("*.so")) - libraries) if compiler() else 0

@@ -416,7 +416,7 @@ def _synergies(args: argparse.Namespace) -> int:
 
 
 def _run_study(args: argparse.Namespace) -> int:
-    from dmocc.runner import STUDY_DIR, StudyInUse, load_study, run_study
+    from dmocc.runner import STUDY_DIR, StudyInUse, load_study, run_study_file
 
     path = Path(args.study)
     if not path.suffix:
@@ -428,7 +428,7 @@ def _run_study(args: argparse.Namespace) -> int:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
     try:
-        rows = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
+        rows = run_study_file(study, args.out, workers=args.workers, scheduler=args.scheduler,
                          retry_failed=args.retry_failed)
     except StudyInUse as err:
         print(f"dmocc: {err}", file=sys.stderr)

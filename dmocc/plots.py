@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -66,12 +67,14 @@ def _save_with_legend(fig, path: Path, rows: int) -> list[Path]:
     return out
 
 
-def study_figures(solutions: dict, problem, out: Path, joints: list[str] | None = None) -> list[Path]:
+def study_figures(solutions: dict, out: Path, joints: list[str] | None = None) -> list[Path]:
     """Torques of ``joints`` (default: every joint; fig. 5.4), contact forces (fig. 5.5) and
-    contact point locations (fig. 5.3); Q1 and Q2 at the closure node."""
+    contact point locations (fig. 5.3) of the solutions of one scenario (by objective); Q1 and
+    Q2 at the closure node."""
     plt = _plt()
     written = []
-    names = problem.joint_names
+    layout = _Layout.of(next(iter(solutions.values())))
+    names = layout.joint_names
     joints = list(names) if joints is None else list(joints)
     unknown = [j for j in joints if j not in names]
     if unknown:
@@ -97,13 +100,13 @@ def study_figures(solutions: dict, problem, out: Path, joints: list[str] | None 
     written += _save_with_legend(fig, out / "torques", 1 if rows > 2 else 2)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, problem.nc, figsize=(4.5 * problem.nc, 4.3), squeeze=False)
+    fig, axes = plt.subplots(1, layout.nc, figsize=(4.5 * layout.nc, 4.3), squeeze=False)
     for c, ax in enumerate(axes.flat):
         for obj, sol in solutions.items():
             t = sol.derived["t_contact"]
             f = np.linalg.norm(sol.derived["contact_force"][:, c], axis=1)
             ax.plot(t, f, color=COLORS.get(obj, "0.5"), marker=".", label=_label(obj), **STYLES.get(obj, {}))
-        ax.set_title(f"contact {c}: {problem.scenario.contacts[c].body}")
+        ax.set_title(f"contact {c}: {layout.bodies[c]}")
         ax.set_xlabel("time t (s)")
         ax.set_ylabel("contact force |f| (N)")
         ax.set_yscale("symlog", linthresh=1e-3)
@@ -115,22 +118,22 @@ def study_figures(solutions: dict, problem, out: Path, joints: list[str] | None 
     axes = axes.ravel()
     for obj, sol in solutions.items():
         rho, rho_o = sol.variables["rho"], sol.variables["rho_obj"]
-        for c in range(problem.nc):
+        for c in range(layout.nc):
             ang = np.degrees(np.arctan2(rho[c, 1], rho[c, 0]))
             axes[0].scatter(rho[c, 2] * 1e3, ang, color=COLORS.get(obj, "0.5"), marker=MARKERS[c % len(MARKERS)])
-            axes[1].scatter(*_object_coordinates(problem, c, rho_o[c]), color=COLORS.get(obj, "0.5"),
+            axes[1].scatter(*_object_coordinates(layout, c, rho_o[c]), color=COLORS.get(obj, "0.5"),
                             marker=MARKERS[c % len(MARKERS)])
     axes[0].set_xlabel("position along the digit axis rho_3 (mm)")
     axes[0].set_ylabel("angle around the digit (deg)")
     axes[0].set_title("contact points on the digits")
-    axes[1].set_xlabel(_object_axis_labels(problem)[0])
-    axes[1].set_ylabel(_object_axis_labels(problem)[1])
+    axes[1].set_xlabel(_object_axis_labels(layout)[0])
+    axes[1].set_ylabel(_object_axis_labels(layout)[1])
     axes[1].set_title("contact points on the object")
     from matplotlib.lines import Line2D
 
     keys = [Line2D([], [], color=COLORS.get(o, "0.5"), marker="o", linestyle="", label=_label(o)) for o in solutions]
     keys += [Line2D([], [], color="k", marker=MARKERS[c % len(MARKERS)], linestyle="", fillstyle="none",
-                    label=f"contact {c}: {problem.scenario.contacts[c].body}") for c in range(problem.nc)]
+                    label=f"contact {c}: {layout.bodies[c]}") for c in range(layout.nc)]
     fig.legend(handles=keys, loc="lower center", ncol=4, fontsize=8, frameon=False,
                title="colour: solution; marker: contact")
     written += _save_with_legend(fig, out / "contact_points", 3)
@@ -152,28 +155,31 @@ def study_figures(solutions: dict, problem, out: Path, joints: list[str] | None 
     return written
 
 
-class _Saved:
-    """What the figures need of a problem, rebuilt from a saved solution's metadata."""
+@dataclass(frozen=True)
+class _Layout:
+    """What the figures need of a scenario (joints, contact bodies, object, faces), read from a
+    solution's metadata (files written before ``object`` and ``faces`` were saved: from its
+    scenario)."""
 
-    def __init__(self, sol):
-        from types import SimpleNamespace
+    joint_names: list[str]
+    bodies: list[str]
+    obj: object
+    faces: list[str]
 
+    @property
+    def nc(self) -> int:
+        return len(self.bodies)
+
+    @classmethod
+    def of(cls, sol) -> "_Layout":
         from dmocc.scenario import load, object_from_spec
+        from hand_models.objects import default_face
 
         info = sol.info
-        scenario = None
-        if not info.get("object") or not info.get("faces"):
-            scenario = load(sol.scenario)
-        self.joint_names = info["joint_names"]
-        self.nc = info["n_c"]
-        self.scenario = SimpleNamespace(contacts=[SimpleNamespace(body=b) for b in info["contacts"]])
-        self.obj = object_from_spec(info.get("object") or scenario.object)
-        faces = info.get("faces")
-        if not faces:
-            from hand_models.objects import default_face
-
-            faces = [c.face or default_face(self.obj) for c in scenario.contacts]
-        self.faces = faces
+        scenario = load(sol.scenario) if not info.get("object") or not info.get("faces") else None
+        obj = object_from_spec(info.get("object") or scenario.object)
+        faces = info.get("faces") or [c.face or default_face(obj) for c in scenario.contacts]
+        return cls(list(info["joint_names"]), list(info["contacts"]), obj, list(faces))
 
 
 def plot_directory(directory: str | Path, joints: list[str] | None = None) -> list[Path]:
@@ -190,29 +196,29 @@ def plot_directory(directory: str | Path, joints: list[str] | None = None) -> li
                      if p.is_dir() and (p / "metadata.json").is_file()}
     if not solutions:
         raise ValueError(f"{path} holds no saved solution (metadata.json) nor a study of them")
-    written = study_figures(solutions, _Saved(next(iter(solutions.values()))), path, joints)
+    written = study_figures(solutions, path, joints)
     for name, sol in solutions.items():
         target = path if len(solutions) == 1 else path / name
         written += snapshot_figure(sol, target)
     return written
 
 
-def _object_coordinates(problem, c: int, rho) -> tuple[float, float]:
+def _object_coordinates(layout, c: int, rho) -> tuple[float, float]:
     """Plot coordinates of an object contact point: (axial mm, angle deg) on a cylinder or
     sphere, the two in-face coordinates (mm) on a box face."""
     from hand_models.objects import BOX_FACES, Box
 
-    if isinstance(problem.obj, Box):
-        k, _ = BOX_FACES[problem.geometry.faces[c]]
+    if isinstance(layout.obj, Box):
+        k, _ = BOX_FACES[layout.faces[c]]
         a, b = [i for i in range(3) if i != k]
         return rho[a] * 1e3, rho[b] * 1e3
     return rho[2] * 1e3, float(np.degrees(np.arctan2(rho[1], rho[0])))
 
 
-def _object_axis_labels(problem) -> tuple[str, str]:
+def _object_axis_labels(layout) -> tuple[str, str]:
     from hand_models.objects import Box
 
-    if isinstance(problem.obj, Box):
+    if isinstance(layout.obj, Box):
         return "first in-face coordinate (mm)", "second in-face coordinate (mm)"
     return "object coordinate rho_3 (mm)", "angle atan2(rho_2, rho_1) (deg)"
 

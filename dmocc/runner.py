@@ -373,7 +373,7 @@ class _Progress:
         self.log.close()
 
 
-def run_study(study: Study | str | Path, out: str | Path, workers: int | None = None, scheduler: str | None = None,
+def run_study_file(study: Study | str | Path, out: str | Path, workers: int | None = None, scheduler: str | None = None,
               retry_failed: bool = False, echo: Callable[[str], None] = print) -> list[dict]:
     """Run (or resume) a study into ``out`` on a local process pool of ``workers`` processes,
     or on the Dask cluster at ``scheduler`` (``tcp://host:port``). Returns the catalogue rows."""

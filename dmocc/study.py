@@ -29,7 +29,7 @@ def _log(message: str) -> None:
 def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipopt", verbose: bool = False,
               figures: Callable | None = None, progress: bool = False) -> dict:
     """Solve J0..J4 for ``scenario`` and write solutions and tables to ``out_dir``, and the
-    figures that ``figures(solutions, problem, out_dir)`` writes (``dmocc.plots.study_figures``:
+    figures that ``figures(solutions, out_dir)`` writes (``dmocc.plots.study_figures``:
     torques, contact forces and points, quality; ``dmocc study`` passes it). ``verbose``:
     IPOPT's log; ``progress``: a live status line per solve."""
     sc = load(scenario) if isinstance(scenario, (str, Path)) else scenario
@@ -57,7 +57,7 @@ def run_study(scenario: str | Scenario, out_dir: str | Path, solver: str = "ipop
     tables = write_tables(sc, problem, solutions, out)
     tables["solver_build_time"] = sum(problem.solver_build_time.values())
     if figures is not None:
-        for path in figures(solutions, problem, out):
+        for path in figures(solutions, out):
             _log(f"  wrote {path}")
     tables["total_time"] = time.perf_counter() - t0
     (out / "study.json").write_text(json.dumps(tables, indent=2))

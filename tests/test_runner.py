@@ -14,7 +14,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from dmocc.runner import STUDY_DIR, load_study, run_study
+from dmocc.runner import STUDY_DIR, load_study, run_study_file
 
 # The runner's mechanics (kill and resume, Dask against the pool) on cheap thumb-workspace
 # tasks in the default run; the same on OCP solves (the tip pinch, 2 friction coefficients x
@@ -90,7 +90,7 @@ def test_dask_cluster_and_local_pool_give_the_same_catalogue(resumed, tmp_path):
 
     kind, study_file, out_pool, _ = resumed
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        run_study(study_file, tmp_path, scheduler=cluster.scheduler_address, echo=lambda s: None)
+        run_study_file(study_file, tmp_path, scheduler=cluster.scheduler_address, echo=lambda s: None)
     pool, dask = _catalogue(out_pool), _catalogue(tmp_path)
     tasks = KINDS[kind][1]
     assert sorted(pool) == sorted(dask) == sorted(tasks)
@@ -172,7 +172,7 @@ def test_a_second_run_on_the_same_folder_exits_at_once(interrupted):
 
 def test_a_resumed_interrupted_study_equals_an_uninterrupted_one(interrupted, tmp_path):
     kind = interrupted["kind"]
-    run_study(interrupted["study"], tmp_path, workers=2, echo=lambda s: None)  # uninterrupted
+    run_study_file(interrupted["study"], tmp_path, workers=2, echo=lambda s: None)  # uninterrupted
     again, ref = _catalogue(interrupted["out"]), _catalogue(tmp_path)
     assert sorted(again) == sorted(ref) == sorted(INTERRUPTED[kind][1])
     keys = ("J1", "J2", "J3", "J4", "T_k", "T_m") if kind == "grasp" else ("volume_max_cm3", "volume_grasp_cm3")
@@ -193,7 +193,7 @@ def test_random_draws_are_seeded_and_thumb_monte_carlo_runs_through_the_runner(t
     small = tmp_path / "mc.toml"
     small.write_text((STUDY_DIR / "thumb_monte_carlo.toml").read_text()
                      .replace("n = 24", "n = 4").replace("divisions = 9", "divisions = 6"))
-    rows = run_study(small, tmp_path / "out", workers=2, echo=lambda s: None)
+    rows = run_study_file(small, tmp_path / "out", workers=2, echo=lambda s: None)
     assert len(rows) == 4 and all(r["success"] for r in rows)
     vols = [r["volume_max_cm3"] for r in rows]
     assert len(set(vols)) == 4 and all(100 < v < 600 for v in vols)  # the anatomy changes the workspace
@@ -226,7 +226,7 @@ def test_progress_names_the_running_tasks(tmp_path, monkeypatch):
     study_file = tmp_path / "study.toml"
     study_file.write_text(THUMB_LONG.replace("[78.0, 83.0, 88.0]", "[78.0]").replace("[0.006, 0.0103]", "[0.006]"))
     lines = []
-    run_study(study_file, tmp_path / "out", workers=1, echo=lines.append)
+    run_study_file(study_file, tmp_path / "out", workers=1, echo=lines.append)
     beats = [line for line in lines if "running 0000-base (" in line]
     assert beats, lines
     assert "done 0/1" in beats[-1] and beats[-1].rstrip().endswith(" s)")

@@ -383,3 +383,18 @@ def test_figures_show_every_solution_and_keep_legends_off_the_data(solution_dir,
             np.testing.assert_array_equal(a.get_ydata(), b.get_ydata())  # the same data ...
             assert (a.get_linewidth(), a.get_linestyle()) != (b.get_linewidth(), b.get_linestyle())  # ... drawn apart
     assert not overlaps, overlaps
+
+
+def test_the_contact_point_figure_reads_a_box_face_from_the_saved_layout(solution_dir):
+    """A box object's contact points are drawn in their face's coordinates, which the figures
+    read from the solution's metadata (``dmocc plot`` on a palmar pinch study failed on this
+    before 2026-12-24: the figures asked the problem's geometry for the faces)."""
+    from dmocc.plots import _Layout, _object_coordinates
+    from dmocc.solution import GraspSolution
+    from hand_models.objects import Box
+
+    layout = _Layout.of(GraspSolution.load(solution_dir))
+    assert layout.nc == len(layout.faces) == len(layout.bodies) >= 2
+    box = _Layout(layout.joint_names, ["a", "b"], Box((0.012, 0.012, 0.012), 0.02), ["left", "top"])
+    assert _object_coordinates(box, 0, np.array([0.001, -0.012, 0.003])) == pytest.approx((1.0, 3.0))
+    assert _object_coordinates(box, 1, np.array([0.001, 0.002, 0.012])) == pytest.approx((1.0, 2.0))

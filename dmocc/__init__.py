@@ -4,6 +4,7 @@ Discrete mechanics (thesis 4.3)
     hand_mechanics, object_mechanics -- discrete Lagrangian, DEL residuals, Legendre transforms
     Contact, make_contact, contact_constraints -- PwoF, hard and soft contacts (eq. 3.11-3.19)
     simulate, Trajectory, StepConvergenceError -- forward dynamics by the DEL equations
+    HeldObject, PreviousNode       -- simulate's held object and two-node start
 Optimal control (thesis 4.4-5)
     MathematicalProgram            -- variables, grouped constraints, costs, solve -> result
     GraspProblem, GraspSolution    -- the hybrid grasping OCP and its saved solution
@@ -22,7 +23,7 @@ Command line
 from dmocc.checks import check_hand
 from dmocc.contacts import Contact, contact_constraints, make_contact
 from dmocc.lagrangian import hand_mechanics, object_mechanics
-from dmocc.simulate import StepConvergenceError, Trajectory, simulate
+from dmocc.simulate import HeldObject, PreviousNode, StepConvergenceError, Trajectory, simulate
 from dmocc.program import MathematicalProgram
 from dmocc import scenario as scenarios
 from dmocc.ocp import objectives
@@ -33,7 +34,7 @@ from dmocc.viewer import export_html, view
 
 __all__ = [
     "hand_mechanics", "object_mechanics", "Contact", "make_contact", "contact_constraints",
-    "simulate", "Trajectory", "StepConvergenceError", "check_hand",
+    "simulate", "Trajectory", "StepConvergenceError", "HeldObject", "PreviousNode", "check_hand",
     "MathematicalProgram", "GraspProblem", "GraspSolution", "objectives", "scenarios", "run_study", "view",
     "export_html",
 ]

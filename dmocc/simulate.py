@@ -267,10 +267,32 @@ def _object_twist(stepper, q, nu, qo) -> np.ndarray:
     return np.linalg.lstsq(go, rhs, rcond=None)[0]
 
 
-def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, q_obj0=None, v_obj0=None,
-             contacts=(), force_split: str = "symmetric", gravity=None, tol: float = 1e-13,
-             max_iter: int = 25, progress: bool = False, u_guess=None, theta_prev=None, q_obj_prev=None,
-             tau_prev=None, damping=None) -> Trajectory:
+@dataclass(frozen=True)
+class HeldObject:
+    """An object the hand holds from the start: ``body`` (:mod:`hand_models.objects`), its
+    director configuration ``q0`` (12), its contacts (:class:`dmocc.contacts.Contact`) and its
+    start twist ``v0 = (v_com, omega)`` (default: the one that keeps the contacts closed)."""
+
+    body: object
+    q0: np.ndarray
+    contacts: tuple = ()
+    v0: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class PreviousNode:
+    """The node before ``theta0``, to start from two nodes instead of a velocity: its
+    Pinocchio configuration, the torque of the interval from it to ``theta0`` and the held
+    object's configuration there (default: the object's start, at rest)."""
+
+    theta: np.ndarray
+    tau: np.ndarray | None = None
+    q_obj: np.ndarray | None = None
+
+
+def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, held: HeldObject | None = None,
+             previous: PreviousNode | None = None, damping=None, gravity=None, force_split: str = "symmetric",
+             u_guess=None, tol: float = 1e-13, max_iter: int = 25, progress: bool = False) -> Trajectory:
     """Simulate ``n_steps`` steps of size ``dt`` (s) from Pinocchio configuration ``theta0``
     and velocity ``v0``.
 
@@ -278,17 +300,14 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         tau: joint torques (N m): None (zero), a constant vector, an array
             ``(n_steps, nu)`` (one per interval), or ``tau(t, theta)`` evaluated at
             the start of each interval.
-        obj, q_obj0, v_obj0, contacts: a held object (:mod:`hand_models.objects`),
-            its initial configuration, twist ``(v_com, omega)`` (default: the one
-            that keeps the contacts closed) and :class:`dmocc.contacts.Contact` list.
+        held: an object held by the hand (:class:`HeldObject`).
+        previous: start from two nodes instead of a velocity (:class:`PreviousNode`): the
+            first step is then an ordinary DEL step (e.g. to continue an optimal control
+            solution from a node in its middle); ``v0`` is ignored.
         force_split: "symmetric" or "left" (see :mod:`dmocc.lagrangian`).
         gravity: gravity vector (default the model's).
         tol: Newton tolerance on the relative step size.
         progress: print a progress line to stderr every few seconds.
-        theta_prev, q_obj_prev, tau_prev: start from two nodes instead of a velocity: the
-            configurations (and the torque of the interval) before ``theta0``; the first
-            step is then an ordinary DEL step (e.g. to continue an optimal control solution
-            from a node in its middle). ``v0`` is ignored.
         damping: passive joint damping per joint (N m s/rad), e.g. ``GraspProblem.damping`` or
             ``model.pin_model.damping`` (the URDF's); default none.
         u_guess: optional ``(n_steps, nu)`` increments to start Newton's method from at
@@ -302,6 +321,8 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
     """
     theta0 = np.asarray(theta0, float)
     nu_dim = model.nu
+    obj, q_obj0, v_obj0, contacts = (held.body, held.q0, held.v0, held.contacts) if held else (None, None, None, ())
+    theta_prev, tau_prev, q_obj_prev = (previous.theta, previous.tau, previous.q_obj) if previous else (None,) * 3
     two_node = theta_prev is not None
     if two_node:
         v0 = (model.velocity_from_pinocchio(theta0, pin_difference(model, theta_prev, theta0)) / dt)
@@ -310,8 +331,6 @@ def simulate(model, theta0, v0, dt: float, n_steps: int, tau=None, *, obj=None, 
         raise ValueError(f"v0 must have {nu_dim} entries (Pinocchio's velocity), got shape {v0.shape}")
     if not np.all(np.isfinite(theta0)) or not np.all(np.isfinite(v0)):
         raise ValueError("theta0 and v0 must be finite (NaN or inf found)")
-    if (obj is None) != (q_obj0 is None):
-        raise ValueError("give both obj and q_obj0, or neither")
     stepper = _Stepper(model, dt, obj, contacts, force_split, gravity, damping)
     tau_of = _as_tau(tau, n_steps, nu_dim)
     grav = model.gravity if gravity is None else np.asarray(gravity, float)

@@ -10,7 +10,7 @@ from dmocc.cli import main
 from dmocc.lagrangian import hand_mechanics
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load
-from dmocc.simulate import simulate
+from dmocc.simulate import HeldObject, PreviousNode, simulate
 from dmocc.solution import GraspSolution
 from dmocc.ocp.solve_strategy import multipliers_for
 
@@ -101,8 +101,8 @@ def test_reaching_is_reproduced_by_forward_simulation(tip_pinch):
             traj = simulate(problem.model, theta[0], np.zeros(problem.model.nu), dt, 1, tau[0:1], u_guess=guess,
                             damping=problem.damping)
         else:
-            traj = simulate(problem.model, theta[n], None, dt, 1, tau[n:n + 1], theta_prev=theta[n - 1],
-                            tau_prev=tau[n], u_guess=guess, damping=problem.damping)
+            traj = simulate(problem.model, theta[n], None, dt, 1, tau[n:n + 1],
+                            previous=PreviousNode(theta[n - 1], tau[n]), u_guess=guess, damping=problem.damping)
         # the OCP meets its DEL residuals (N m) to 1e-9: on the distal phalanges (inertia about
         # 1e-7 kg m^2, dt 0.07 s) at worst dt^2 1e-9 / I, about 1e-5 rad; measured below 1e-9
         np.testing.assert_allclose(traj.theta[-1], theta[n + 1], atol=1e-7, err_msg=f"step {n}")
@@ -133,8 +133,8 @@ def test_manipulation_is_reproduced_by_forward_simulation(tip_pinch):
     for j in range(steps):
         n = free + j
         traj = simulate(problem.model, v["theta"][n], None, dt, 1, v["tau"][n:n + 1],
-                        obj=problem.obj, q_obj0=q_obj[n], contacts=contacts, theta_prev=v["theta"][n - 1],
-                        q_obj_prev=q_obj[n - 1], tau_prev=v["tau"][n], u_guess=guess[j:j + 1],
+                        held=HeldObject(problem.obj, q_obj[n], contacts),
+                        previous=PreviousNode(v["theta"][n - 1], v["tau"][n], q_obj[n - 1]), u_guess=guess[j:j + 1],
                         damping=problem.damping)
         np.testing.assert_allclose(traj.theta[-1], v["theta"][n + 1], atol=1e-5)
         np.testing.assert_allclose(traj.q_obj[-1], q_obj[n + 1], atol=1e-6)

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 from dmocc.contacts import contact_constraints, make_contact
 from dmocc.lagrangian import hand_mechanics, midpoint_gradients
 from dmocc.ocp.node_terms import potential_gradient
-from dmocc.simulate import StepConvergenceError, simulate
+from dmocc.simulate import HeldObject, StepConvergenceError, simulate
 from hand_models import Cylinder, load_hand
 from hand_models.loading import example_robot_data_dir
 
@@ -133,7 +133,7 @@ def test_held_cylinder_moves_with_the_hand_and_forces_balance(models, kind):
         return g
 
     dt = 1e-3
-    traj = simulate(model, theta, np.zeros(model.nu), dt, 300, tau, obj=obj, q_obj0=q_obj, contacts=contacts)
+    traj = simulate(model, theta, np.zeros(model.nu), dt, 300, tau, held=HeldObject(obj, q_obj, contacts))
     assert np.linalg.norm(traj.q_obj[-1, :3] - traj.q_obj[0, :3]) > 0.01  # it moved
     g_c = contact_constraints(model, obj, contacts)
     worst = max(float(np.max(np.abs(np.asarray(g_c(traj.q[k], traj.q_obj[k]))))) for k in range(len(traj.t)))
@@ -212,7 +212,7 @@ def test_bad_inputs_are_named(models):
         simulate(model, model.theta_ref, np.zeros(3), 1e-3, 2)
     theta, obj, q_obj, contacts = _held_cylinder(model, "hard")
     with pytest.raises(ValueError, match="violated"):
-        simulate(model, theta, np.zeros(model.nu), 1e-3, 2, obj=obj, q_obj0=q_obj + 0.01, contacts=contacts)
+        simulate(model, theta, np.zeros(model.nu), 1e-3, 2, held=HeldObject(obj, q_obj + 0.01, contacts))
 
 
 def test_frictionless_contacts_keep_the_digit_points_on_the_surface(models):
@@ -228,8 +228,8 @@ def test_frictionless_contacts_keep_the_digit_points_on_the_surface(models):
                                      "pwof"))
     squeeze = np.zeros(model.nu)
     squeeze[model.joint("index_mcp").dofs.start] = 1e-3
-    traj = simulate(model, theta, np.zeros(model.nu), 1e-3, 100, squeeze, obj=obj, q_obj0=q_obj,
-                    contacts=contacts, gravity=(0.0, 0.0, 0.0))
+    traj = simulate(model, theta, np.zeros(model.nu), 1e-3, 100, squeeze, held=HeldObject(obj, q_obj, contacts),
+                    gravity=(0.0, 0.0, 0.0))
     g_c = contact_constraints(model, obj, contacts)
     worst = max(float(np.max(np.abs(np.asarray(g_c(traj.q[k], traj.q_obj[k]))))) for k in range(len(traj.t)))
     assert worst < 1e-10

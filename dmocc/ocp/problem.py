@@ -42,7 +42,7 @@ smoothing terms on the torque and contact-force rates in every objective.
 Lifting the joint angles (instead of eliminating the configurations by the
 recursion ``q_n+1 = Fd(u_n+1, q_n)``) keeps the KKT system sparse; the DEL
 residuals are the thesis' equations unchanged, divided by the time step so that
-they are forces (N, N m) and a tolerance of 1e-8 means something physical. The
+they are forces (N, N m) and the tolerance of 1e-9 (``dmocc.program``) means something physical. The
 hand's DEL rows, the contact rows and the reaching clearances are node functions
 of the joint angles (``dmocc.ocp.node_terms``), kept as calls (``MathematicalProgram.add_constraint(f,
 args=...)``): their Hessians are formed once per function, not once per node

@@ -254,13 +254,14 @@ def _audit(args: argparse.Namespace) -> int:
     except (FileNotFoundError, KeyError, ValueError) as err:
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
-    print()
-    print(audit_table(labelled))
     try:
-        print(f"wrote {write_audit(labelled, root)}")
+        written = write_audit(labelled, root)  # before the table, which a closed pipe may cut short
     except OSError as err:
         print(f"dmocc: could not write the audit file in {root}: {err}", file=sys.stderr)
         return 2
+    print()
+    print(audit_table(labelled))
+    print(f"wrote {written}")
     failing = [label for label, r in labelled if not r.passed]
     if failing:
         print(f"dmocc: {len(failing)} of {len(labelled)} solutions fail the audit: {', '.join(failing)}",
@@ -776,6 +777,9 @@ def main(argv: list[str] | None = None) -> int:
     except MissingExtra as err:  # an optional part that is not installed: say which extra installs it
         print(f"dmocc: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the output piped into a reader that stopped (``| head``): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a command killed by it
 
 
 if __name__ == "__main__":

@@ -95,3 +95,19 @@ def test_a_study_ends_with_a_short_summary_not_the_report(tmp_path):
     assert lines[1] == "  J0: success, 69 iterations, 16.0 s; audit fails: replay"
     assert lines[2] == "  J1: FAILED, 600 iterations, 90.0 s; no audit"
     assert str(tmp_path / "study.md") in text and f"dmocc view {tmp_path / 'J2'}" in text
+
+
+def test_output_into_a_closed_pipe_stops_quietly(monkeypatch):
+    """``dmocc audit DIR | head`` closes the pipe while dmocc still prints: the command stops
+    with 141 (128 + SIGPIPE, as a shell reports it) and no traceback, its stdout sent to
+    /dev/null so that the interpreter's last flush does not fail either."""
+    import dmocc.cli as cli
+
+    def reader_gone(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    redirected = []
+    monkeypatch.setattr(cli, "_validate", reader_gone)
+    monkeypatch.setattr(cli.os, "dup2", lambda fd, to: redirected.append(to))
+    assert main(["validate", "tip_pinch_hard"]) == 141
+    assert redirected == [cli.sys.stdout.fileno()]

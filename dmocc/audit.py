@@ -51,6 +51,11 @@ from scipy.spatial.transform import Rotation
 
 from dmocc import contact_audit
 from hand_models.rotations import director_rotation, skew
+from dmocc import scenario as scenarios
+from dmocc.ocp.problem import hand_source, joint_torque_bounds
+from hand_models import load_hand
+from hand_models.description import load_description
+from hand_models.loading import PRISMATIC
 
 # Limits of issue 22's acceptance (radians for the steps, fractions for the rest).
 LIMITS = {
@@ -191,24 +196,18 @@ def _hand_and_bounds(solution) -> tuple[str, np.ndarray]:
     info = solution.info
     if "hand_source" in info and "torque_bounds" in info:
         return info["hand_source"], np.asarray(info["torque_bounds"], float)
-    from dmocc import scenarios
 
     try:
         sc = scenarios.load(solution.scenario)
     except FileNotFoundError as err:
         raise ValueError(f"solution of {solution.scenario!r} records neither its hand nor its torque bounds, and "
                          f"no bundled scenario has that name ({err})") from None
-    from dmocc.ocp.problem import hand_source, joint_torque_bounds
-    from hand_models import load_hand
-    from hand_models.description import load_description
 
     hand = info.get("hand", hand_source(sc))
     return hand, joint_torque_bounds(sc, load_description(load_hand(hand, mounted=True)), info["joint_names"])
 
 
 def _motion(solution, model=None) -> _Motion:
-    from hand_models import load_hand
-
     info, v, d = solution.info, solution.variables, solution.derived
     source, bound = _hand_and_bounds(solution)
     model = model if model is not None else load_hand(source, mounted=True)
@@ -443,7 +442,6 @@ def audit(solution, model=None) -> AuditReport:
     gravity = np.asarray(m.model.gravity, float)
     checks, details = [], {}
 
-    from hand_models.loading import PRISMATIC
 
     translation = np.array([m.model.pin_model.joints[j].shortname() in PRISMATIC
                             for j in range(1, m.model.pin_model.njoints)])

@@ -38,6 +38,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
 from hand_models.rotations import director_rotation
+from dmocc.scenario import object_from_spec
 
 PATCH_RADIUS = 5e-3  # m: around a contact point, a contact digit may enter by the patch limit
 INSTANTS_BETWEEN = 3  # interpolated instants between consecutive nodes for the penetration checks
@@ -159,8 +160,6 @@ def penetration(m, spline) -> dict:
 
 
 def _coal_shape(spec: dict):
-    from dmocc.scenario import object_from_spec
-
     return object_from_spec(spec).coal_geometry()
 
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from hand_models.rotations import skew
 
 FORCE_SPLITS = ("symmetric", "left")
 
@@ -204,7 +205,6 @@ def hand_mechanics(model, force_split: str = "symmetric", gravity=None) -> Discr
 def rigid_body_null_space(q):
     """Null-space matrix of one free rigid body (12 x 6): translation of the centre of
     mass, then world angular velocity (``d_I' = omega x d_I``)."""
-    from hand_models.rotations import skew
 
     lib_zero = ca.SX.zeros(3, 3) if isinstance(q, ca.SX) else ca.DM.zeros(3, 3)
     blocks = [ca.horzcat(ca.DM.eye(3), lib_zero)]

@@ -8,6 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from hand_models.rotations import director_rotation
+from dmocc.scenario import load, object_from_spec
+from dmocc.solution import GraspSolution
+from hand_models import load_hand
+from hand_models.objects import BOX_FACES, Box, default_face
 
 COLORS = {"J0": "0.4", "J1": "tab:blue", "J2": "tab:orange", "J3": "tab:green", "J4": "tab:red"}
 # X0 (the feasible start of the others) wide and pale underneath, the optima dashed on top, so
@@ -172,8 +176,6 @@ class _Layout:
 
     @classmethod
     def of(cls, sol) -> "_Layout":
-        from dmocc.scenario import load, object_from_spec
-        from hand_models.objects import default_face
 
         info = sol.info
         scenario = load(sol.scenario) if not info.get("object") or not info.get("faces") else None
@@ -185,7 +187,6 @@ class _Layout:
 def plot_directory(directory: str | Path, joints: list[str] | None = None) -> list[Path]:
     """Write the figures of a solution directory, or of a study directory (its J0..J4
     solutions side by side), into that directory (torques of ``joints``, default all)."""
-    from dmocc.solution import GraspSolution
 
     path = Path(directory)
     if (path / "metadata.json").is_file():
@@ -206,7 +207,6 @@ def plot_directory(directory: str | Path, joints: list[str] | None = None) -> li
 def _object_coordinates(layout, c: int, rho) -> tuple[float, float]:
     """Plot coordinates of an object contact point: (axial mm, angle deg) on a cylinder or
     sphere, the two in-face coordinates (mm) on a box face."""
-    from hand_models.objects import BOX_FACES, Box
 
     if isinstance(layout.obj, Box):
         k, _ = BOX_FACES[layout.faces[c]]
@@ -216,8 +216,6 @@ def _object_coordinates(layout, c: int, rho) -> tuple[float, float]:
 
 
 def _object_axis_labels(layout) -> tuple[str, str]:
-    from hand_models.objects import Box
-
     if isinstance(layout.obj, Box):
         return "first in-face coordinate (mm)", "second in-face coordinate (mm)"
     return "object coordinate rho_3 (mm)", "angle atan2(rho_2, rho_1) (deg)"
@@ -230,8 +228,6 @@ def snapshot_figure(solution, out: Path, nodes: tuple[int, ...] | None = None) -
     import coal
     import pinocchio as pin
 
-    from dmocc.scenario import load, object_from_spec
-    from hand_models import load_hand
 
     plt = _plt()
     sol = solution

@@ -57,6 +57,9 @@ from dmocc.ocp import objectives
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import Scenario, with_values
 from hand_models.rotations import director_rotation
+from dmocc.audit import audit
+from dmocc.results import ResultFileError
+from dmocc.solution import GraspSolution
 
 # iterations and wall time (s) of a level's first attempt from the interpolated start before the
 # start via J2 at that level (the levels that converged from their interpolants took 28-337
@@ -249,9 +252,6 @@ def _saved_level(out, level: int, problem, objective: str, log):
     """The solution a previous run saved in ``out/level_<level>``, if it is a successful
     solution of ``objective`` for this level's problem (same scenario digest), audited again;
     else None."""
-    from dmocc.audit import audit
-    from dmocc.results import ResultFileError
-    from dmocc.solution import GraspSolution
 
     path = Path(out) / f"level_{level}" if out is not None else None
     if path is None or not (path / "metadata.json").is_file():
@@ -272,7 +272,6 @@ def _saved_level(out, level: int, problem, objective: str, log):
 
 def _solve_level(problem, objective: str, guess, weights, origin: str, options: dict | None = None):
     """One level's solve from ``guess`` (``origin``: where it came from), audited."""
-    from dmocc.audit import audit
 
     sol = problem.solve(objective, initial_guess=guess, scaling=weights, progress=True, options=options)
     sol.audit = audit(sol, problem.model)

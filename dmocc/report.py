@@ -18,6 +18,11 @@ import html
 import json
 import time
 from pathlib import Path
+from dmocc.audit import audit
+from dmocc.plots import plot_directory
+from dmocc.solution import GraspSolution
+from dmocc.study import QUALITY_ROWS
+from dmocc.viewer import export_html, motion_from_solution
 
 FIGURES = (("torques", "Joint torques (thesis fig. 5.4)"), ("contact_forces", "Contact forces (fig. 5.5)"),
            ("contact_points", "Contact points (fig. 5.3)"), ("quality", "Grasp quality Q1, Q2 (fig. 5.18)"))
@@ -51,7 +56,6 @@ def _table(head: list[str], rows: list[list]) -> str:
 def _study_tables(metas: dict) -> list[tuple[str, str]]:
     """The study tables of ``dmocc study`` (objective cross table, phase durations, grasp
     quality), from the solutions' metadata: (caption, HTML table)."""
-    from dmocc.study import QUALITY_ROWS
 
     head = [""] + list(metas)
     quality = [[q] + [m["info"].get("quality", {}).get(q) for m in metas.values()] for q in QUALITY_ROWS]
@@ -104,9 +108,6 @@ def _audit_table(metas: dict[str, dict]) -> str:
 def write_report(directory: str | Path, path: str | Path, animations: bool = True, echo=print) -> int:
     """Write the report of a study or solution ``directory`` to ``path``; returns its size
     in bytes."""
-    from dmocc.plots import plot_directory
-    from dmocc.solution import GraspSolution
-    from dmocc.viewer import export_html, motion_from_solution
 
     directory = Path(directory)
     solutions = _solutions(directory)
@@ -119,8 +120,6 @@ def write_report(directory: str | Path, path: str | Path, animations: bool = Tru
     metas = {o: json.loads((p / "metadata.json").read_text()) for o, p in solutions.items()}
     for o, p in solutions.items():  # solutions saved without their audit (dmocc solve writes it)
         if not metas[o]["info"].get("audit"):
-            from dmocc.audit import audit
-
             echo(f"auditing {o} ...")
             metas[o]["info"]["audit"] = audit(GraspSolution.load(p)).to_dict()
     first = next(iter(metas.values()))
@@ -146,10 +145,10 @@ def write_report(directory: str | Path, path: str | Path, animations: bool = Tru
     parts.append("</section>")
     for k, (o, p) in enumerate(solutions.items(), 1):
         parts.append(f'<section id="{html.escape(o)}"><h2>{html.escape(o)}: {html.escape(metas[o]["status"])}</h2>')
-        audit = metas[o]["info"].get("audit")
-        if audit:
-            verdict = "passes" if audit["passed"] else "fails: " + ", ".join(audit["failed"])
-            parts.append(f'<p>Audit: <span class="{"pass" if audit["passed"] else "fail"}">{html.escape(verdict)}'
+        report = metas[o]["info"].get("audit")
+        if report:
+            verdict = "passes" if report["passed"] else "fails: " + ", ".join(report["failed"])
+            parts.append(f'<p>Audit: <span class="{"pass" if report["passed"] else "fail"}">{html.escape(verdict)}'
                          "</span></p>")
         if (p / "snapshot.png").is_file():
             parts.append(_image(p / "snapshot.png", f"{o}: postures at the start, at closure and at the end"))

@@ -61,6 +61,12 @@ from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load, with_values
 from dmocc.schema import SchemaError, validate_study
 from hand_models.schema import read_toml
+from dmocc.solution import GraspSolution
+from dmocc.thumb_workspace import rom_limits
+from hand_models import load_hand
+from hand_models.alpha_shape import alpha_shape
+from hand_models.generate import thumb_model_params, urdf_from_params
+from hand_models.workspace import rom_grid, tip_cloud
 
 STUDY_DIR = Path(__file__).parent / "studies"
 
@@ -228,8 +234,6 @@ def built_problem(scenario) -> tuple[object, float]:
 
 
 def _grasp_case(case: Case, out: Path, solver: dict, settings: dict, retry_failed: bool) -> list[dict]:
-    from dmocc.solution import GraspSolution
-
     scenario = with_values(load(case.base), case.params)
     records, problem, j0 = [], None, None
     for task_id, objective in zip(case.task_ids("grasp"), case.objectives):
@@ -279,11 +283,6 @@ def _thumb_case(case: Case, out: Path, solver: dict, settings: dict, retry_faile
 def _thumb_task(case: Case, out: Path, settings: dict, task_id: str, task_dir: Path) -> list[dict]:
     import tempfile
 
-    from dmocc.thumb_workspace import rom_limits
-    from hand_models import load_hand
-    from hand_models.alpha_shape import alpha_shape
-    from hand_models.generate import thumb_model_params, urdf_from_params
-    from hand_models.workspace import rom_grid, tip_cloud
 
     t0 = time.perf_counter()
     params = thumb_model_params(case.base)

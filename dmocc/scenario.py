@@ -20,6 +20,7 @@ import numpy as np
 
 from dmocc.schema import SchemaError, validate_scenario
 from hand_models.schema import read_toml
+from hand_models.objects import Box, Cylinder, Sphere
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 # The per-step bounds below are for the default grid, 30 + 30 nodes: steps of 16.7 ms at the
@@ -303,7 +304,6 @@ def _from_dict(raw: dict, source: str) -> Scenario:
 
 def object_from_spec(spec: dict):
     """The :mod:`hand_models.objects` object of a scenario's ``[object]`` table."""
-    from hand_models.objects import Box, Cylinder, Sphere
 
     shape = spec["shape"]
     if shape == "box":

@@ -33,6 +33,7 @@ from hand_models.schema import (Finite, HandDescriptionFile, HandParameters, Nam
 from hand_models.schema import Table as _Table
 
 from dmocc.ocp.objectives import THESIS
+from hand_models.objects import BOX_FACES
 
 Angle = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)]  # deg
 NodeCount = Annotated[int, Field(strict=True, ge=2)]
@@ -194,7 +195,6 @@ class ScenarioFile(_Table):
         if self.contact_model == "soft" and self.torsional_friction <= 0:
             raise ValueError("soft contacts need torsional_friction > 0 (m: the largest moment about the "
                              "normal per newton of normal force)")
-        from hand_models.objects import BOX_FACES
 
         faces = set(BOX_FACES) if self.object.shape == "box" else {self._curved_face()}
         for i, c in enumerate(self.contacts):

@@ -31,6 +31,7 @@ import numpy as np
 from dmocc.contacts import Contact, contact_constraints
 from dmocc.lagrangian import damping_velocity, hand_mechanics, internal_constraints, momentum_maps, object_mechanics
 from dmocc.results import Violation, array_value, largest, read_result, violation_records, write_result
+from dmocc.lagrangian import rigid_body_null_space
 
 
 class StepConvergenceError(RuntimeError):
@@ -260,7 +261,6 @@ def _newton(fun, x0, args, tol, max_iter):
 
 def _object_twist(stepper, q, nu, qo) -> np.ndarray:
     """Object twist that keeps the contacts closed: G_O P_O nu_O = -G_q P nu."""
-    from dmocc.lagrangian import rigid_body_null_space
 
     go = np.asarray(stepper.Go(q, qo)) @ np.asarray(rigid_body_null_space(ca.DM(qo)))
     rhs = -np.asarray(stepper.Gq(q, qo)) @ (np.asarray(stepper.model.P(q)) @ nu)
@@ -434,7 +434,6 @@ def _finish(stepper, model, dt, q, dq, dqo, theta, nus, taus, res, its, qo, lam,
     M = model.M
     masses = np.array([b.mass for b in model.bodies])
     obj = stepper.obj
-    from dmocc.lagrangian import rigid_body_null_space
 
     nuo = np.zeros(6)
     for k in range(n + 1):

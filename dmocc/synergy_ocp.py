@@ -28,6 +28,9 @@ from pathlib import Path
 
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import Scenario, with_values
+from dmocc.audit import audit
+from dmocc.results import ResultFileError
+from dmocc.solution import GraspSolution
 
 
 @dataclass
@@ -64,9 +67,6 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
     its time and iterations over both solves. ``max_iter``: one attempt of at most that many
     iterations per solve. A solution of this problem and objective saved in ``out/<label>``
     by an earlier run is taken as it is (its time and iterations as recorded)."""
-    from dmocc.audit import audit
-    from dmocc.results import ResultFileError
-    from dmocc.solution import GraspSolution
 
     path = _path(out, label)
     if path is not None and (path / "metadata.json").is_file():

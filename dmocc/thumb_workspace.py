@@ -41,6 +41,7 @@ from scipy.spatial import ConvexHull
 from hand_models.alpha_shape import alpha_shape, thin
 from hand_models.generate import ANATOMY_FILE, THUMB_MODELS
 from hand_models.workspace import internal_rotation, rom_grid, tip_cloud
+from hand_models import load_hand
 
 THESIS_FILE = Path(__file__).parent / "data" / "thesis_chapter2.toml"
 ROM_KEYS = {"thumb_cmc_flexion": "thumb_cmc_fe", "thumb_cmc_abduction": "thumb_cmc_aa",
@@ -88,7 +89,6 @@ def rom_limits(model, kind: str) -> np.ndarray:
 
 def _max_task(name: str, s: WorkspaceSettings) -> dict:
     """Maximum-RoM shape of one model, and the grasp clouds checked against it."""
-    from hand_models import load_hand
 
     t0 = time.perf_counter()
     model = load_hand(f"thumb_{name}")
@@ -117,8 +117,6 @@ def _max_task(name: str, s: WorkspaceSettings) -> dict:
 
 
 def _grasp_task(name: str, s: WorkspaceSettings) -> dict:
-    from hand_models import load_hand
-
     t0 = time.perf_counter()
     model = load_hand(f"thumb_{name}")
     cloud = tip_cloud(model, rom_grid(rom_limits(model, "grasp"), s.divisions), "thumb_tip")

@@ -33,6 +33,10 @@ import pinocchio as pin
 from dmocc.extras import require
 from hand_models.model import HandModel
 from hand_models.rotations import director_rotation, exp_so3, log_so3, rotation_taking_z_to
+from dmocc.scenario import load, object_from_spec
+from dmocc.solution import GraspSolution
+from hand_models import load_hand
+from hand_models.description import load_description
 
 SKIN = [0.93, 0.78, 0.67, 1.0]
 # Named camera views: a direction from the orbit centre (the middle of the grasp) in the hand's world frame
@@ -91,9 +95,6 @@ def motion_from_trajectory(model: HandModel, times, thetas, title: str = "") -> 
 
 def motion_from_solution(solution) -> Motion:
     """The motion of a grasp solution (a :class:`GraspSolution` or its directory)."""
-    from dmocc.scenario import load, object_from_spec
-    from dmocc.solution import GraspSolution
-    from hand_models import load_hand
 
     sol = solution if isinstance(solution, GraspSolution) else GraspSolution.load(solution)
     info = sol.info
@@ -221,7 +222,6 @@ def _framed_links(motion: Motion) -> list[str] | None:
     without a description; ``None`` (the whole hand) for a motion without contacts."""
     if not motion.contact_bodies:
         return None
-    from hand_models.description import load_description
 
     try:
         digits = load_description(motion.model).digits.values()

@@ -61,6 +61,7 @@ from dmocc.results import (GroupViolations, Violation, array_value, read_result,
 from hand_models import load_hand
 from hand_models.contact_geometry import CylinderSurface, digit_point
 from synergies.santello import SynergyMap
+from synergies.santello import ROW_JOINTS, santello_mean_posture
 
 START_POSTURES = ("mean", "reference")  # Santello's mean posture, or the hand's reference (flat) posture
 _PALMAR = -1.0  # the digits' d2 points dorsally: the palmar half has rho_2 <= 0
@@ -277,7 +278,6 @@ class ClosureProblem:
         return names.index(name)
 
     def _start_posture(self) -> np.ndarray:
-        from synergies.santello import ROW_JOINTS, santello_mean_posture
 
         pm = self.model.pin_model
         theta = self.model.theta_ref.copy()

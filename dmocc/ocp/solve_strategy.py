@@ -17,6 +17,7 @@ import numpy as np
 
 from dmocc.ocp import objectives
 from dmocc.program import GuessMismatch
+from dmocc.solution import GraspSolution
 
 # Weight of each of the two smoothing terms (the torque rate of every joint over its torque
 # scale, the contact forces' rate over the object's weight; each scaled by its value at the
@@ -91,7 +92,6 @@ _FROM_OPTIMUM_MAX_ITER = 150
 def solve(problem, objective: str = "J0", initial_guess=None, solver: str = "ipopt", options: dict | None = None,
           verbose: bool = False, progress: bool = False, scaling=None):
     """``problem.solve(...)`` (:meth:`dmocc.ocp.problem.GraspProblem.solve`, which documents it)."""
-    from dmocc.solution import GraspSolution  # the result layer reads the problem: imported at call time
 
     given = objectives.weights(objective, problem.objective_names)
     if initial_guess is None:

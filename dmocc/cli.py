@@ -187,8 +187,10 @@ def _solve(args: argparse.Namespace) -> int:
     print(solution.audit.summary())
     print(f"wrote {out}")
     if not solution.success:
-        worst = solution.violations()[0] if solution.group_violations else "none"
-        print(f"dmocc: solve failed ({solution.status}); worst constraint group: {worst}", file=sys.stderr)
+        worst = solution.violations()
+        where = (f"worst constraint group {worst[0].group!r} violated by {worst[0].amount:.2e} at {worst[0].label}"
+                 if worst else "no constraint group recorded")
+        print(f"dmocc: solve failed ({solution.status}); {where}", file=sys.stderr)
         return 1
     return 0
 

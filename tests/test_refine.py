@@ -98,7 +98,7 @@ def _stand_in_levels(monkeypatch, refine_module, problem_class) -> type:
 
     monkeypatch.setattr(refine_module, "refined", lambda sc, factor: Scenario(factor.bit_length() - 1))
     monkeypatch.setattr(refine_module, "GraspProblem", lambda scenario: problem_class(scenario.level))
-    monkeypatch.setattr("dmocc.audit.audit", lambda sol, model=None: type("R", (), {
+    monkeypatch.setattr("dmocc.refine.audit", lambda sol, model=None: type("R", (), {
         "verdict": lambda self: "passes", "to_dict": lambda self: {}})())
     return Scenario
 

@@ -115,10 +115,12 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     for i in ("J1", "J2", "J3", "J4"):
         assert cross[i][i] < cross[i]["J0"], (i, cross[i])
     # J3 comes near the least J3 of any lift of the object (GraspProblem.normal_force_bound),
-    # which it cannot beat (tip pinch at the resolved grid: 1.14x the bound; with the smoothing
-    # term J0's forces are already light, 5.5x J3's, where the thesis grid's J0 had 1e3-1e4x)
+    # which it cannot beat. The bound counts the weight only: a task that also turns the object
+    # needs the moment of the forces as well (measured at 30 + 30 nodes, docs/chapter5_report.md:
+    # the lifts 3.3-3.5x the bound, the lateral pinch's lift and 20 deg turn of the key 6.3x)
     j3, bound = cross["J3"], tables["j3_bound"]
-    assert bound <= j3["J3"] < 5.0 * bound, (j3, bound)
+    factor = 8.0 if "turn" in load(name).task else 5.0
+    assert bound <= j3["J3"] < factor * bound, (j3, bound)
     assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0
     from dmocc.solution import GraspSolution
 

@@ -49,13 +49,12 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
-from dmocc import contact_audit
-from hand_models.rotations import director_rotation, skew
-from dmocc import scenario as scenarios
+from dmocc import contact_audit, scenario as scenarios
 from dmocc.ocp.problem import hand_source, joint_torque_bounds
 from hand_models import load_hand
 from hand_models.description import load_description
 from hand_models.loading import PRISMATIC
+from hand_models.rotations import director_rotation, skew
 
 # Limits of issue 22's acceptance (radians for the steps, fractions for the rest).
 LIMITS = {

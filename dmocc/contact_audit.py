@@ -37,8 +37,8 @@ import pinocchio as pin
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
-from hand_models.rotations import director_rotation
 from dmocc.scenario import object_from_spec
+from hand_models.rotations import director_rotation
 
 PATCH_RADIUS = 5e-3  # m: around a contact point, a contact digit may enter by the patch limit
 INSTANTS_BETWEEN = 3  # interpolated instants between consecutive nodes for the penetration checks

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
 from hand_models.rotations import skew
 
 FORCE_SPLITS = ("symmetric", "left")

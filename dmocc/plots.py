@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hand_models.rotations import director_rotation
 from dmocc.scenario import load, object_from_spec
 from dmocc.solution import GraspSolution
 from hand_models import load_hand
 from hand_models.objects import BOX_FACES, Box, default_face
+from hand_models.rotations import director_rotation
 
 COLORS = {"J0": "0.4", "J1": "tab:blue", "J2": "tab:orange", "J3": "tab:green", "J4": "tab:red"}
 # X0 (the feasible start of the others) wide and pale underneath, the optima dashed on top, so
@@ -176,7 +176,6 @@ class _Layout:
 
     @classmethod
     def of(cls, sol) -> "_Layout":
-
         info = sol.info
         scenario = load(sol.scenario) if not info.get("object") or not info.get("faces") else None
         obj = object_from_spec(info.get("object") or scenario.object)

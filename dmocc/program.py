@@ -44,10 +44,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from dmocc.derivatives import structured_derivatives
 from dmocc.polish import project
 from dmocc.results import (GroupViolations, Violation, read_result, violation_records, violations_from_records,
                            write_result)
-from dmocc.derivatives import structured_derivatives
 
 CONSTR_VIOL_TOL = 1e-9  # largest violation of any constraint or bound at a successful solve (its units)
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -377,7 +377,6 @@ class MathematicalProgram:
         if self._sx is ca.MX or not any(c.call for c in self._constraints):
             return {}  # an MX graph keeps its calls itself
         if "derivatives" not in self._solvers:
-
             x, p, f, _, _, _ = self._functions()
             self._solvers["derivatives"] = structured_derivatives(self.name, x, p, f, self._g, self._constraints)
         return self._solvers["derivatives"][plugin]

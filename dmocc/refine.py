@@ -53,13 +53,13 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
+from dmocc.audit import audit
 from dmocc.ocp import objectives
 from dmocc.ocp.problem import GraspProblem
-from dmocc.scenario import Scenario, with_values
-from hand_models.rotations import director_rotation
-from dmocc.audit import audit
 from dmocc.results import ResultFileError
+from dmocc.scenario import Scenario, with_values
 from dmocc.solution import GraspSolution
+from hand_models.rotations import director_rotation
 
 # iterations and wall time (s) of a level's first attempt from the interpolated start before the
 # start via J2 at that level (the levels that converged from their interpolants took 28-337

@@ -18,6 +18,7 @@ import html
 import json
 import time
 from pathlib import Path
+
 from dmocc.audit import audit
 from dmocc.plots import plot_directory
 from dmocc.solution import GraspSolution

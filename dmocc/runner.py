@@ -60,12 +60,12 @@ from dmocc.extras import available, require
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load, with_values
 from dmocc.schema import SchemaError, validate_study
-from hand_models.schema import read_toml
 from dmocc.solution import GraspSolution
 from dmocc.thumb_workspace import rom_limits
 from hand_models import load_hand
 from hand_models.alpha_shape import alpha_shape
 from hand_models.generate import thumb_model_params, urdf_from_params
+from hand_models.schema import read_toml
 from hand_models.workspace import rom_grid, tip_cloud
 
 STUDY_DIR = Path(__file__).parent / "studies"

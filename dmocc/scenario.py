@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from dmocc.schema import SchemaError, validate_scenario
-from hand_models.schema import read_toml
 from hand_models.objects import Box, Cylinder, Sphere
+from hand_models.schema import read_toml
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 # The per-step bounds below are for the default grid, 30 + 30 nodes: steps of 16.7 ms at the

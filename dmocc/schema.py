@@ -28,12 +28,10 @@ from typing import Annotated, Literal, Union
 
 from pydantic import Field, ValidationError, model_validator
 
-from hand_models.schema import (Finite, HandDescriptionFile, HandParameters, Name, NonNegative, Positive,
-                                SchemaError, ThumbModelsFile, Vector3, reference, schema_errors)
-from hand_models.schema import Table as _Table
-
 from dmocc.ocp.objectives import THESIS
 from hand_models.objects import BOX_FACES
+from hand_models.schema import (Finite, HandDescriptionFile, HandParameters, Name, NonNegative, Positive, SchemaError,
+                                Table as _Table, ThumbModelsFile, Vector3, reference, schema_errors)
 
 Angle = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)]  # deg
 NodeCount = Annotated[int, Field(strict=True, ge=2)]

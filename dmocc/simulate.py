@@ -29,9 +29,9 @@ import casadi as ca
 import numpy as np
 
 from dmocc.contacts import Contact, contact_constraints
-from dmocc.lagrangian import damping_velocity, hand_mechanics, internal_constraints, momentum_maps, object_mechanics
+from dmocc.lagrangian import (damping_velocity, hand_mechanics, internal_constraints, momentum_maps, object_mechanics,
+                              rigid_body_null_space)
 from dmocc.results import Violation, array_value, largest, read_result, violation_records, write_result
-from dmocc.lagrangian import rigid_body_null_space
 
 
 class StepConvergenceError(RuntimeError):

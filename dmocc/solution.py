@@ -104,7 +104,7 @@ class GraspSolution(GroupViolations):
 
     def value(self, name: str) -> np.ndarray:
         """An unknown (``theta``, ``tau``, ``lam``, ...) or a derived array (``t``, ``q_obj``,
-        ``contact_forces``, ...) by name."""
+        ``contact_force``, ``normal_force``, ...) by name."""
         return array_value({**self.derived, **self.variables}, name, f"the solution of {self.scenario} / {self.objective}")
 
     def summary(self) -> str:

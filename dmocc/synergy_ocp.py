@@ -26,10 +26,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from dmocc.ocp.problem import GraspProblem
-from dmocc.scenario import Scenario, with_values
 from dmocc.audit import audit
+from dmocc.ocp.problem import GraspProblem
 from dmocc.results import ResultFileError
+from dmocc.scenario import Scenario, with_values
 from dmocc.solution import GraspSolution
 
 

@@ -38,10 +38,10 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from hand_models import load_hand
 from hand_models.alpha_shape import alpha_shape, thin
 from hand_models.generate import ANATOMY_FILE, THUMB_MODELS
 from hand_models.workspace import internal_rotation, rom_grid, tip_cloud
-from hand_models import load_hand
 
 THESIS_FILE = Path(__file__).parent / "data" / "thesis_chapter2.toml"
 ROM_KEYS = {"thumb_cmc_flexion": "thumb_cmc_fe", "thumb_cmc_abduction": "thumb_cmc_aa",

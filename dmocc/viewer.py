@@ -31,12 +31,12 @@ import numpy as np
 import pinocchio as pin
 
 from dmocc.extras import require
-from hand_models.model import HandModel
-from hand_models.rotations import director_rotation, exp_so3, log_so3, rotation_taking_z_to
 from dmocc.scenario import load, object_from_spec
 from dmocc.solution import GraspSolution
 from hand_models import load_hand
 from hand_models.description import load_description
+from hand_models.model import HandModel
+from hand_models.rotations import director_rotation, exp_so3, log_so3, rotation_taking_z_to
 
 SKIN = [0.93, 0.78, 0.67, 1.0]
 # Named camera views: a direction from the orbit centre (the middle of the grasp) in the hand's world frame

@@ -60,8 +60,7 @@ from dmocc.results import (GroupViolations, Violation, array_value, read_result,
                            violations_from_records, write_result)
 from hand_models import load_hand
 from hand_models.contact_geometry import CylinderSurface, digit_point
-from synergies.santello import SynergyMap
-from synergies.santello import ROW_JOINTS, santello_mean_posture
+from synergies.santello import ROW_JOINTS, SynergyMap, santello_mean_posture
 
 START_POSTURES = ("mean", "reference")  # Santello's mean posture, or the hand's reference (flat) posture
 _PALMAR = -1.0  # the digits' d2 points dorsally: the palmar half has rho_2 <= 0
@@ -278,7 +277,6 @@ class ClosureProblem:
         return names.index(name)
 
     def _start_posture(self) -> np.ndarray:
-
         pm = self.model.pin_model
         theta = self.model.theta_ref.copy()
         if self.start == "reference":

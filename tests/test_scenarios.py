@@ -115,11 +115,13 @@ def test_study_solves_every_objective_and_each_improves_its_own(name, tmp_path):
     for i in ("J1", "J2", "J3", "J4"):
         assert cross[i][i] < cross[i]["J0"], (i, cross[i])
     # J3 comes near the least J3 of any lift of the object (GraspProblem.normal_force_bound),
-    # which it cannot beat. The bound counts the weight only: a task that also turns the object
-    # needs the moment of the forces as well (measured at 30 + 30 nodes, docs/chapter5_report.md:
-    # the lifts 3.3-3.5x the bound, the lateral pinch's lift and 20 deg turn of the key 6.3x)
+    # which it cannot beat. Measured at 30 + 30 nodes (docs/chapter5_report.md): the tip and
+    # palmar pinches 3.3-3.5x the bound, the lateral pinch 6.3x. The bound leaves out what only
+    # the lateral pinch has, a 20 deg turn of the key (the moment of the forces) and a third
+    # contact on the same phalanx; which of them makes the difference was not separated. The
+    # lateral pinch's limit is therefore wider, the others' stays at 5x.
     j3, bound = cross["J3"], tables["j3_bound"]
-    factor = 8.0 if "turn" in load(name).task else 5.0
+    factor = {"lateral_pinch": 8.0}.get(name, 5.0)
     assert bound <= j3["J3"] < factor * bound, (j3, bound)
     assert (tmp_path / "study.md").is_file() and (tmp_path / "torques.png").stat().st_size > 0
     from dmocc.solution import GraspSolution

@@ -215,7 +215,9 @@ def _motion(solution, model=None) -> _Motion:
     rows = 3 if info["contact_model"] == "hard" else 4
     nc = int(info["n_c"])
     lam = np.asarray(v["lam"], float)
-    spin = lam[:, 3::4] if rows == 4 else np.zeros((lam.shape[0], nc))
+    # a soft contact's spin moment (N m): its multiplier times the arm it was solved with (before
+    # the arm, 2026-12-24, the multiplier was the moment)
+    spin = lam[:, 3::4] * float(info.get("spin_arm", 1.0)) if rows == 4 else np.zeros((lam.shape[0], nc))
     return _Motion(model=model, t=np.asarray(d["t"], float), theta=np.asarray(v["theta"], float),
                    tau=np.asarray(v["tau"], float), nodal=info.get("torques", "interval") == "nodal", nk=nk,
                    bound=bound, q_obj=np.asarray(d["q_obj"], float),

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dmocc.ocp.node_terms import SPIN_ARM
 from dmocc.results import (GroupViolations, Violation, array_value, read_result, violation_records,
                            violations_from_records, write_result)
 from hand_models.rotations import director_rotation, log_so3
@@ -90,6 +91,7 @@ class GraspSolution(GroupViolations):
                     "object": dict(problem.scenario.object), "faces": list(problem.geometry.faces),
                     "friction": problem.scenario.friction,
                     "torsional_friction": problem.scenario.torsional_friction,
+                    "spin_arm": SPIN_ARM,  # m: lam[3] of a soft contact times this is its spin moment
                     "edge_margins": list(problem.geometry.edge_margins),
                     "joint_names": problem.joint_names, "problem_size": problem.problem_size(),
                     "build_time": problem.build_time, "versions": _versions()}

@@ -17,6 +17,13 @@ from dmocc.lagrangian import damping_velocity, midpoint_gradients, rigid_body_nu
 from hand_models.objects import Box
 
 CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces of a lift (0.05 N and up)
+# m: a soft contact's spin multiplier (``lam[3]`` of the contact, a program variable) is its moment
+# about the normal over this arm, a force of the order of the contact forces. IPOPT's steps,
+# barrier and tolerances act on the variables in their own units: as the moment itself (N m,
+# 1e-5-1e-4 in a pinch) the spin made IPOPT correct the inertia of its KKT matrices up to a
+# Hessian regularisation of 1e11 on drawn soft tip pinches, at 3-5 s an iteration (2043 s for a
+# J2 of 480 iterations; 139 iterations and 34 s with the spin in N; docs/2026-12-24-spin-multiplier-scale.md)
+SPIN_ARM = 2e-3
 
 
 def node_functions(problem) -> tuple[dict[str, ca.Function], np.ndarray]:
@@ -39,8 +46,9 @@ def node_functions(problem) -> tuple[dict[str, ca.Function], np.ndarray]:
     none = ca.SX(0, 1)
     g = problem.geometry.contact_rows(q, qo, rho, rho_o, o_obj)
     gq, go = ca.jacobian(g, q), ca.jacobian(g, qo)
-    hand_force = P.T @ (gq.T @ lam)
-    obj_force = rigid_body_null_space(qo).T @ (go.T @ lam)
+    lam_g = contact_multipliers(lam, problem.rows)  # the rows' multipliers, the spin as a moment
+    hand_force = P.T @ (gq.T @ lam_g)
+    obj_force = rigid_body_null_space(qo).T @ (go.T @ lam_g)
     h_avg = (h_p + h) / 2
     # The reduced DEL residual (eq. 4.31) with P = dPhi/dtheta; the midpoint discrete
     # Lagrangian's gradients written out (``midpoint_gradients``: constant M, gravity potential linear in q),
@@ -85,12 +93,15 @@ def node_functions(problem) -> tuple[dict[str, ca.Function], np.ndarray]:
         fn.append(fnc)
         # Coulomb cone (eq. 3.17) squared, mu^2 f_n^2 - |f_t|^2 >= EPS^2 (with f_n <= 0): the
         # small margin keeps the forces off the apex, where the constraint gradient vanishes.
+        # (As the concave -mu f_n - sqrt(|f_t|^2 + EPS^2) >= 0, the same set, with the torsional
+        # row likewise and the spin in N, the J0s of four drawn soft tip pinches from the
+        # kinematic guess took up to 3 times as many iterations, and two of their J2s 5-7 times.)
         cone.append(mu**2 * fnc**2 - ft2 - CONE_EPS**2)
         if problem.rows == 4:  # torsional friction (eq. 3.20 as rebuilt): |m_n| <= gamma (-f_n)
             # in N^2 like the cone: f_n^2 - (m_n / gamma)^2 >= EPS^2. Written as gamma^2 f_n^2 -
             # m_n^2, its gradient was gamma^2 = 4e-6 times the cone's, and Newton steps could not
             # close a 1e-9 violation of it near the apex (tip_pinch_soft J3)
-            tors.append(fnc**2 - (lc[3] / gamma) ** 2 - CONE_EPS**2)
+            tors.append(fnc**2 - (SPIN_ARM * lc[3] / gamma) ** 2 - CONE_EPS**2)
     f["forces"] = ca.Function("forces", [qo, lam, rho_o, mu, gamma],
                               [ca.vertcat(*fn), ca.vertcat(*cone), ca.vertcat(*tors) if tors else ca.SX(0, 1)])
     gaps, points = [], []
@@ -155,6 +166,15 @@ def node_calls(problem, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
         "clearance": ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)]),
         "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o], [aligned_rows]),
     }
+
+
+def contact_multipliers(lam, rows: int):
+    """The contact rows' multipliers (eq. 4.33) from the program's ``lam`` (SX): the forces as
+    they are, a soft contact's spin (every fourth entry) times ``SPIN_ARM``, its moment about
+    the normal (N m)."""
+    if rows != 4:
+        return lam
+    return ca.vertcat(*[SPIN_ARM * lam[i] if i % 4 == 3 else lam[i] for i in range(lam.shape[0])])
 
 
 def potential_gradient(model) -> np.ndarray:

@@ -27,7 +27,7 @@ from dmocc.ocp import objectives
 from dmocc.ocp.closure import closure_constraints
 from dmocc.ocp.geometry import CLEARANCE_DEPTH, CONTACT_DEPTH
 from dmocc.ocp.joint_variables import joint_angles, joint_torques
-from dmocc.ocp.node_terms import node_calls, node_functions
+from dmocc.ocp.node_terms import SPIN_ARM, node_calls, node_functions
 from dmocc.ocp.task_terms import event_ramps, task_constraints
 from dmocc.program import MathematicalProgram
 
@@ -311,7 +311,7 @@ class Transcription:
         rate_tau += sc.start_weight * 0.5 * ca.sumsqr((tau[0, :] - p.holding_torque.reshape(1, -1)) / scale) / dt(0)
         mass, gamma = self.par["object mass"], self.par["torsional friction"]
         weight = mass * float(np.linalg.norm(model.gravity))
-        lam_scale = ca.repmat(ca.horzcat(*([weight] * 3 + [weight * gamma] * (p.rows - 3))), 1, p.nc)
+        lam_scale = ca.repmat(ca.horzcat(*([weight] * 3 + [weight * gamma / SPIN_ARM] * (p.rows - 3))), 1, p.nc)
         rate_lam = 0
         for j in range(p.nm):
             rate_lam += 0.5 * ca.sumsqr((lam[j + 1, :] - lam[j, :]) / lam_scale) / self.dtm

@@ -22,7 +22,7 @@ CONE_EPS = 1e-3  # N: margin of the friction cones, far below the contact forces
 # barrier and tolerances act on the variables in their own units: as the moment itself (N m,
 # 1e-5-1e-4 in a pinch) the spin made IPOPT correct the inertia of its KKT matrices up to a
 # Hessian regularisation of 1e11 on drawn soft tip pinches, at 3-5 s an iteration (2043 s for a
-# J2 of 480 iterations; 139 iterations and 34 s with the spin in N; docs/2026-12-24-spin-multiplier-scale.md)
+# J2 of 480 iterations; 136 iterations and 34 s with the spin in N; docs/2026-12-24-spin-multiplier-scale.md)
 SPIN_ARM = 2e-3
 
 

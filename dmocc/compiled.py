@@ -194,9 +194,21 @@ def _build_libraries(cc: str, todo: list[tuple[ca.Function, Path]], flags: tuple
 _BUILD_STALE = 3 * 3600.0
 
 
+def _background_prefix(folder: Path) -> list[str]:
+    """The command prefix of the background builds: the lowest CPU priority (``nice -n 19``), so
+    that they take only the time the solves leave, and one batch at a time on the machine
+    (``flock`` on ``folder/.build.lock``): a sweep or a study that meets a new problem structure
+    per case starts a batch per structure, and on the 2-core machine five compilers at normal
+    priority beside two solves slowed those several-fold (a five-digit grasp's J0 still running
+    after 23 minutes, 2026-12-24). Each tool is left out where the system does not have it."""
+    prefix = ["nice", "-n", "19"] if shutil.which("nice") else []
+    return prefix + (["flock", str(folder / ".build.lock")] if shutil.which("flock") else [])
+
+
 def _launch_best(cc: str, todo: list[tuple[Path, Path]], folder: Path, say) -> None:
     """Start the optimised builds of ``todo`` (library, its C source) as compiler processes
-    detached from this one (one per core at a time): each compiles into its build folder,
+    detached from this one (one per core at a time, at the lowest priority, after any batch
+    already running: :func:`_background_prefix`): each compiles into its build folder,
     moves the library into the cache and removes the folder. A build already in flight (a
     build script in a young folder) is not started again."""
     flags = " ".join(_flags(cc))
@@ -218,8 +230,8 @@ def _launch_best(cc: str, todo: list[tuple[Path, Path]], folder: Path, say) -> N
     with os.fdopen(fd, "wb") as f:
         f.write("\0".join(scripts).encode())
     with open(jobs, "rb") as f:
-        subprocess.Popen(["xargs", "-0", "-n", "1", "-P", str(max(1, os.cpu_count() or 1)), "sh"], stdin=f,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        subprocess.Popen([*_background_prefix(folder), "xargs", "-0", "-n", "1", "-P", str(max(1, os.cpu_count() or 1)),
+                          "sh"], stdin=f, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     os.unlink(jobs)
 
 

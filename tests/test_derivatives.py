@@ -230,3 +230,33 @@ def test_a_compiler_without_march_native_builds_without_it(tmp_path):
     takes.write_text("#!/bin/sh\nexit 0\n")
     takes.chmod(0o755)
     assert "-march=native" in _flags(str(takes))
+
+
+@pytest.mark.skipif(shutil.which("nice") is None or shutil.which("flock") is None, reason="no nice or flock")
+def test_background_builds_run_at_the_lowest_priority_one_batch_at_a_time(tmp_path):
+    """dmocc.compiled: the detached optimised builds take only the time the solves leave
+    (nice 19) and wait for a batch already running on the machine (the cache's build lock)."""
+    import fcntl
+
+    from dmocc.compiled import _launch_best
+
+    record = tmp_path / "niceness"
+    cc = tmp_path / "cc"  # a "compiler" that notes its niceness and writes the library
+    cc.write_text('#!/bin/sh\ncase " $* " in *" -o "*) ;; *) exit 1;; esac\n'  # (not -march=native's probe)
+                  f'awk \'{{print $19}}\' /proc/$$/stat > "{record}"\n'
+                  'while [ "$1" != -o ]; do shift; done; echo built > "$2"\n')
+    cc.chmod(0o755)
+    src = tmp_path / ".build-k" / "k.c"
+    src.parent.mkdir()
+    src.write_text("int k;\n")
+    lib = tmp_path / "k.so"
+    with open(tmp_path / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another batch running
+        _launch_best(str(cc), [(lib, src)], tmp_path, lambda text: None)
+        time.sleep(1.5)
+        assert not lib.exists()  # waits for it
+    deadline = time.time() + 30
+    while not lib.exists() and time.time() < deadline:
+        time.sleep(0.1)
+    assert lib.read_text() == "built\n" and not src.parent.exists()
+    assert record.read_text().strip() == "19"

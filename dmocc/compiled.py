@@ -195,13 +195,18 @@ _BUILD_STALE = 3 * 3600.0
 
 
 def _background_prefix(folder: Path) -> list[str]:
-    """The command prefix of the background builds: the lowest CPU priority (``nice -n 19``), so
-    that they take only the time the solves leave, and one batch at a time on the machine
-    (``flock`` on ``folder/.build.lock``): a sweep or a study that meets a new problem structure
-    per case starts a batch per structure, and on the 2-core machine five compilers at normal
-    priority beside two solves slowed those several-fold (a five-digit grasp's J0 still running
-    after 23 minutes, 2026-12-24). Each tool is left out where the system does not have it."""
-    prefix = ["nice", "-n", "19"] if shutil.which("nice") else []
+    """The command prefix of the background builds: the lowest CPU priority, so that they take
+    only the time the solves leave, and one batch at a time on the machine (``flock`` on
+    ``folder/.build.lock``). A sweep or a study that meets a new problem structure per case
+    starts a batch per structure; on the 2-core machine five compilers beside two solves slowed
+    those several-fold (a five-digit grasp's J0 still running after 23 minutes, 2026-12-24).
+    The priority is set twice: ``nice -n 19``, and the nice value of the builds' session's
+    scheduling group (``/proc/self/autogroup``), without which Linux's autogroup scheduling
+    shares the processor between sessions whatever their processes' nice values (measured:
+    niced compilers in their own session still took 55 % of a core each beside two solves at
+    28 %). Each tool is left out where the system does not have it."""
+    prefix = ["sh", "-c", 'echo 19 > /proc/self/autogroup 2>/dev/null; exec "$@"', "sh"]
+    prefix += ["nice", "-n", "19"] if shutil.which("nice") else []
     return prefix + (["flock", str(folder / ".build.lock")] if shutil.which("flock") else [])
 
 

@@ -2,6 +2,7 @@
 constraint Jacobian against CasADi's own on the inlined graph and against finite
 differences on the tip pinch; compiled kernels against the virtual machine."""
 
+import os
 import shutil
 import time
 
@@ -235,7 +236,8 @@ def test_a_compiler_without_march_native_builds_without_it(tmp_path):
 @pytest.mark.skipif(shutil.which("nice") is None or shutil.which("flock") is None, reason="no nice or flock")
 def test_background_builds_run_at_the_lowest_priority_one_batch_at_a_time(tmp_path):
     """dmocc.compiled: the detached optimised builds take only the time the solves leave
-    (nice 19) and wait for a batch already running on the machine (the cache's build lock)."""
+    (nice 19, and their session's scheduling group too) and wait for a batch already running
+    on the machine (the cache's build lock)."""
     import fcntl
 
     from dmocc.compiled import _launch_best
@@ -243,7 +245,7 @@ def test_background_builds_run_at_the_lowest_priority_one_batch_at_a_time(tmp_pa
     record = tmp_path / "niceness"
     cc = tmp_path / "cc"  # a "compiler" that notes its niceness and writes the library
     cc.write_text('#!/bin/sh\ncase " $* " in *" -o "*) ;; *) exit 1;; esac\n'  # (not -march=native's probe)
-                  f'awk \'{{print $19}}\' /proc/$$/stat > "{record}"\n'
+                  f'{{ awk \'{{print $19}}\' /proc/$$/stat; cat /proc/self/autogroup 2>/dev/null; }} > "{record}"\n'
                   'while [ "$1" != -o ]; do shift; done; echo built > "$2"\n')
     cc.chmod(0o755)
     src = tmp_path / ".build-k" / "k.c"
@@ -256,7 +258,10 @@ def test_background_builds_run_at_the_lowest_priority_one_batch_at_a_time(tmp_pa
         time.sleep(1.5)
         assert not lib.exists()  # waits for it
     deadline = time.time() + 30
-    while not lib.exists() and time.time() < deadline:
+    while (not lib.exists() or src.parent.exists()) and time.time() < deadline:  # built, then cleaned up
         time.sleep(0.1)
     assert lib.read_text() == "built\n" and not src.parent.exists()
-    assert record.read_text().strip() == "19"
+    niceness, *group = record.read_text().split("\n")
+    assert niceness == "19"
+    if group[0] and os.access("/proc/self/autogroup", os.W_OK):  # Linux's autogroup scheduling: niced too
+        assert group[0].endswith("nice 19"), group

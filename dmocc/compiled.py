@@ -213,17 +213,19 @@ def _background_prefix(folder: Path) -> list[str]:
 def _launch_best(cc: str, todo: list[tuple[Path, Path]], folder: Path, say) -> None:
     """Start the optimised builds of ``todo`` (library, its C source) as compiler processes
     detached from this one (one per core at a time, at the lowest priority, after any batch
-    already running: :func:`_background_prefix`): each compiles into its build folder,
-    moves the library into the cache and removes the folder. A build already in flight (a
-    build script in a young folder) is not started again."""
+    already running: :func:`_background_prefix`): each compiles its build folder's source into a
+    temporary library in the cache, removes the folder, then moves the library to its name. A
+    build already in flight (a build script in a young folder) is not started again."""
     flags = " ".join(_flags(cc))
     scripts = []
     for lib, src in todo:
         script = src.parent / "build.sh"
         if lib.exists() or (script.exists() and time.time() - script.stat().st_mtime < _BUILD_STALE):
             continue
-        tmp = src.parent / lib.name
-        script.write_text(f'"{cc}" {flags} "{src}" -o "{tmp}" -lm && mv -f "{tmp}" "{lib}"; rm -rf "{src.parent}"\n')
+        # the build folder goes before the library appears: whoever sees the library sees no build in flight
+        tmp = folder / f".tmp-{lib.name}"
+        script.write_text(f'if "{cc}" {flags} "{src}" -o "{tmp}" -lm; then rm -rf "{src.parent}"; mv -f "{tmp}" "{lib}"; '
+                          f'else rm -rf "{src.parent}" "{tmp}"; fi\n')
         scripts.append(str(script))
     if not scripts:
         return

@@ -151,3 +151,29 @@ def test_the_sweep_table_gives_each_row_over_the_independent_ocp():
     lines = table(rows, "J2").splitlines()
     assert lines[2].startswith("| independent | 4000 (1.000) |") and "| 100.0 (1.00) |" in lines[2]
     assert lines[3].startswith("| n_z = 5 | 3500 (0.875) |") and "| 300.0 (3.00) |" in lines[3] and lines[3].endswith("| no |")
+
+
+def test_the_fingers_leave_the_synergy_subspace_from_rest(hybrid):
+    """The hybrid switch is an event (dmocc.ocp.task_terms): in the j-th step after the last
+    synergy node the fingers' step out of the subspace is at most j^2 ramp_step, while a step
+    within it is free; one row per complement direction and ramp step."""
+    sc, s = hybrid.scenario, hybrid.synergy_nodes[-1]
+    group = "rest at the synergy switch"
+    assert hybrid.program.group_sizes()[group] == sc.ramp_steps * (21 - 5)
+    fingers = np.where(~hybrid.arm)[0]
+    B = hybrid.synergy_basis[fingers]
+    r = np.random.default_rng(2).normal(size=len(fingers))
+    out = r - B @ np.linalg.lstsq(B, r, rcond=None)[0]  # out of the subspace
+    within = B @ np.ones(5)
+    bound = np.radians(sc.ramp_step)  # the first step's
+
+    def violation(direction, amount):
+        guess = hybrid.default_initial_guess()
+        theta = np.tile(hybrid.theta_start, (hybrid.N + 1, 1))
+        theta[s + 1:, fingers] += amount * direction / np.linalg.norm(direction)
+        result = hybrid.program.evaluate(hybrid.pack({**guess, "theta": theta}))
+        return next(v.amount for v in result.group_violations if v.group == group)
+
+    assert violation(out, 0.5 * bound) == 0.0
+    assert violation(out, 10.0 * bound) > bound  # a component of at least 10 / 4 bound
+    assert violation(within, 100.0 * bound) < 1e-12

@@ -52,12 +52,35 @@ def event_ramps(problem, prog, theta, qo) -> None:
             bound = ramp(j, sc.ramp_substeps) * ramp_step
             prog.add_constraint(theta[n + 1, :].T - theta[n, :].T, -bound, bound, group=f"rest at the {name}",
                                 label=f"step {n}")
+    if problem.synergy_nodes and problem.synergy_nodes[-1] < k:
+        _synergy_switch_ramp(problem, prog, theta, problem.synergy_nodes[-1], ramp_step)
     for j in range(1, L + 1):
         n = k + S + j - 1
         # in units of lift_off_step: in metres the bound, 2.5e-9 m^2 in the first step, is the
         # solver's tolerance, and the object moved 18-33 % more than the ramp allows
         prog.add_constraint(ca.sumsqr((qo(n + 1)[0:3] - qo(n)[0:3]) / sc.lift_off_step), -np.inf,
                             ramp(j, sc.ramp_substeps) ** 2, group="lift-off", label=f"step {n}")
+
+
+def _synergy_switch_ramp(problem, prog, theta, switch: int, ramp_step: float) -> None:
+    """The hybrid reach's switch (thesis eq. 6.9) as an event: the fingers leave the synergy
+    subspace from rest, their step out of it (its components on an orthonormal basis of the
+    subspace's complement in the fingers' joint space) at most ``j^2 ramp_step`` in the j-th
+    step after the last synergy node. Without it the fingers' jerk out of the subspace jumped
+    from 0.03 to 0.28 deg per step^3 (the bound, 0.30) at the switch, and the wrist's torque
+    turned there: torque oscillation 0.17 and RNEA 0.16 of its range (tripod_sphere, n_z = 5,
+    10 hybrid nodes, J2)."""
+    sc, k = problem.scenario, problem.nk
+    fingers = np.where(~problem.arm)[0]
+    u, sv, _ = np.linalg.svd(problem.synergy_basis[fingers], full_matrices=True)
+    complement = ca.DM(u[:, int(np.sum(sv > 1e-9 * sv.max())):].T)
+    for j in range(1, sc.ramp_steps + 1):
+        n = switch + j - 1
+        if n + 1 > k:
+            break
+        bound = ramp(j, sc.ramp_substeps) * ramp_step
+        prog.add_constraint(complement @ (theta[n + 1, list(fingers)].T - theta[n, list(fingers)].T), -bound, bound,
+                            group="rest at the synergy switch", label=f"step {n}")
 
 
 def final_object_bounds(problem) -> tuple[list[float], list[float]]:

@@ -487,7 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "and scenario structure; cached in ~/.cache/dmocc or $DMOCC_CACHE); the same as "
                              "DMOCC_COMPILE=1. The solves do not wait: they start on CasADi's virtual machine and move "
                              "to quick (-O0) and then optimised libraries as these are built in the background "
-                             "(DMOCC_COMPILE_WAIT=1: build the optimised ones first)")
+                             "(at the lowest priority, one batch at a time per machine; "
+                             "DMOCC_COMPILE_WAIT=1: build the optimised ones first)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("check-hand", help="load a hand and verify its director model against Pinocchio",

@@ -11,8 +11,9 @@ with ``casadi.external`` on later runs. Compiling is opt-in (``DMOCC_COMPILE=1``
 (about 1.3 million instructions; once per machine and scenario structure), which
 pays off for studies and sweeps, not for a first look. Without it CasADi's virtual
 machine evaluates the same derivatives. Kernels compile in parallel, one per core, and in
-the background (``compile_functions``): the first solves run on the virtual machine, then on
-quick (-O0) libraries, then on the optimised ones, a program building its solver again
+the background (``compile_functions``; the optimised ones at the lowest priority, one batch at
+a time per machine): the first solves run on the virtual machine, then on quick (-O0)
+libraries, then on the optimised ones, a program building its solver again
 whenever better libraries have appeared (``Kernels.ready``). ``DMOCC_COMPILE_WAIT=1``
 compiles the optimised libraries before solving instead.
 """

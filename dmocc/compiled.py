@@ -200,7 +200,7 @@ def _background_prefix(folder: Path) -> list[str]:
     only the time the solves leave, and one batch at a time on the machine (``flock`` on
     ``folder/.build.lock``). A sweep or a study that meets a new problem structure per case
     starts a batch per structure; on the 2-core machine five compilers beside two solves slowed
-    those several-fold (a five-digit grasp's J0 still running after 23 minutes, 2026-12-24).
+    those several-fold (a five-digit grasp's J0 of the robustness study took 1745 s, 2026-12-24).
     The priority is set twice: ``nice -n 19``, and the nice value of the builds' session's
     scheduling group (``/proc/self/autogroup``), without which Linux's autogroup scheduling
     shares the processor between sessions whatever their processes' nice values (measured:

@@ -224,7 +224,7 @@ def _launch_best(cc: str, todo: list[tuple[Path, Path]], folder: Path, say) -> N
         if lib.exists() or (script.exists() and time.time() - script.stat().st_mtime < _BUILD_STALE):
             continue
         # the build folder goes before the library appears: whoever sees the library sees no build in flight
-        tmp = folder / f".tmp-{lib.name}"
+        tmp = folder / f".{lib.name}.part"  # not *.so: counting the cache's libraries (dmocc.bench) skips it
         script.write_text(f'if "{cc}" {flags} "{src}" -o "{tmp}" -lm; then rm -rf "{src.parent}"; mv -f "{tmp}" "{lib}"; '
                           f'else rm -rf "{src.parent}" "{tmp}"; fi\n')
         scripts.append(str(script))

@@ -278,6 +278,73 @@ def test_contacts_after_closure_have_no_redundant_rows(name, shared):
             assert rank == jac.shape[0]
 
 
+def test_the_power_grasps_kept_rows_do_not_depend_on_how_the_grasp_is_turned():
+    """The power grasp's six contacts hold the cylinder with 30 rows of rank 23 at the closure
+    posture (numpy's SVD, the reference): each middle phalanx has five rows on three joints.
+    The 23 rows kept are chosen there, in the object's frame, so that they are the same
+    functions after any rigid motion of the hand and the object together: at a random
+    configuration (not a feasible one), turned and moved rigidly, they take the same values.
+    In world components they do not, and at the 58th node of a J0 solution the world rows
+    chosen at closure were dependent to 8e-7 (docs/2026-12-24-power-grasp-held-rows.md)."""
+    import casadi as ca
+    from scipy.spatial.transform import Rotation
+
+    from dmocc.lagrangian import rigid_body_null_space
+
+    problem = GraspProblem(load("power_cylinder"))
+    g, c = problem.geometry, problem.closure
+    theta, xi = ca.SX.sym("theta", problem.model.nu), ca.SX.sym("xi", 6)
+    qo0 = problem.q_obj_start + rigid_body_null_space(ca.DM(problem.q_obj_start)) @ xi
+    rho, rho_o, none = ca.DM(c["rho"]), ca.DM(c["rho_obj"]), ca.DM(problem.nc, 0)
+    rows = ca.vertcat(g.contact_rows(problem.model.Phi(theta), qo0, rho, rho_o, none, held=True, object_frame=True),
+                      g.alignment_rows(problem.model.Phi(theta), qo0, rho, rho_o))
+    jac = np.asarray(ca.Function("j", [theta, xi], [ca.jacobian(rows, ca.vertcat(theta, xi))])(c["theta"], np.zeros(6)))
+    sv = np.linalg.svd(jac, compute_uv=False)
+    assert (jac.shape[0], int(np.sum(sv > 1e-8 * sv[0]))) == (30, 23)
+    keep_contact, keep_alignment = g.independent_held_rows(c, problem.q_obj_start)
+    assert len(keep_contact) + len(keep_alignment) == 23
+
+    q, qo = ca.SX.sym("q", problem.model.nq), ca.SX.sym("qo", 12)
+    for frame, invariant in ((True, True), (False, False)):
+        held = g.contact_rows(q, qo, rho, rho_o, none, held=True, object_frame=frame)[keep_contact]
+        kept = ca.Function("kept", [q, qo], [ca.vertcat(held, g.alignment_rows(q, qo, rho, rho_o)[keep_alignment])])
+        rng = np.random.default_rng(3)
+        R, shift = Rotation.random(random_state=rng).as_matrix(), rng.normal(size=3) * 0.1
+        q_hand = np.asarray(problem.model.director_q(c["theta"])) + rng.normal(size=problem.model.nq) * 1e-2
+        q_obj = problem.q_obj_start + rng.normal(size=12) * 1e-2
+
+        def moved(qb):  # position, then three directors, of every body
+            parts = qb.reshape(-1, 4, 3)
+            return np.concatenate([parts[:, :1] @ R.T + shift, parts[:, 1:] @ R.T], axis=1).ravel()
+
+        before = np.asarray(kept(q_hand, q_obj)).ravel()
+        after = np.asarray(kept(moved(q_hand), moved(q_obj))).ravel()
+        assert np.allclose(before, after, atol=1e-12) == invariant
+
+
+def test_the_power_grasp_keeps_only_the_clearance_rows_its_hold_lets_change():
+    """The power grasp's contacts lock every joint but the four fingers' DIPs (whose distal
+    phalanges carry no contact): after the closure only the clearance rows that a DIP moves
+    can change, and those are the rows the manipulation nodes keep. Reference: central
+    differences of the rows in each DIP angle at the closure posture. The rows left out,
+    such as the proximal phalanges' resting on the cylinder, had no interior at the bound
+    at every node, and J2 ended in IPOPT's restoration phase."""
+    import casadi as ca
+
+    problem = GraspProblem(load("power_cylinder"))
+    theta = ca.SX.sym("theta", problem.model.nu)
+    rows = ca.Function("rows", [theta], [problem.geometry.clearance_rows(problem.model.Phi(theta),
+                                                                         ca.DM(problem.q_obj_start))[0]])
+    th0, h = np.asarray(problem.closure["theta"], float), 1e-6
+    moved = np.zeros(len(problem.clearance_lower), bool)
+    for finger in ("index", "middle", "ring", "little"):
+        step = np.zeros_like(th0)
+        step[problem.joint_names.index(f"{finger}_dip")] = h
+        moved |= np.abs(np.asarray(rows(th0 + step) - rows(th0 - step)).ravel() / (2 * h)) > 1e-6
+    assert 0 < moved.sum() < len(moved)
+    assert problem.held_clearance == list(np.flatnonzero(moved))
+
+
 @pytest.mark.parametrize("name", ["tip_pinch_hard", "tip_pinch_soft", "lateral_pinch", "palmar_pinch"])
 def test_no_contact_point_bound_touches_the_digit_cylinder(name, tip_pinch):
     """A bound rho_y >= -r on a point of the circle rho_x^2 + rho_y^2 = r^2 touches it at the

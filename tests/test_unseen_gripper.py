@@ -156,7 +156,8 @@ def test_the_planar_grippers_redundant_contact_row_is_left_out(gripper_problem):
     qo = p.q_obj_start + rigid_body_null_space(ca.DM(p.q_obj_start)) @ xi
     q, rho, rho_o = p.model.Phi(theta), ca.DM(c["rho"]), ca.DM(c["rho_obj"])
     g = p.geometry
-    rows = ca.vertcat(g.contact_rows(q, qo, rho, rho_o, ca.DM(2, 0), held=True), g.alignment_rows(q, qo, rho, rho_o))
+    rows = ca.vertcat(g.contact_rows(q, qo, rho, rho_o, ca.DM(2, 0), held=True, object_frame=True),
+                     g.alignment_rows(q, qo, rho, rho_o))
     keep_contact, keep_alignment = p.geometry.independent_held_rows(p.closure, p.q_obj_start)
     kept = rows[keep_contact + [6 + i for i in keep_alignment]]
     for r, (n_rows, rank) in ((rows, (10, 9)), (kept, (9, 9))):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import qr
+from scipy.linalg import null_space, qr
 
 from dmocc.contacts import coincidence_rows, director_vector
 from dmocc.lagrangian import rigid_body_null_space
@@ -59,7 +59,7 @@ class GraspGeometry:
         qb = q[12 * body.index:12 * body.index + 12]
         return digit_point(qb, rho), self.surfaces[c].normal(qb, rho), qb
 
-    def contact_rows(self, q, qo, rho, rho_o, o_obj, held: bool = False):
+    def contact_rows(self, q, qo, rho, rho_o, o_obj, held: bool = False, object_frame: bool = False):
         """Contact constraints g_C (eq. 3.15 / 3.19) of all contacts.
 
         ``held=True`` gives the rows kept after the closure node, without redundant ones:
@@ -73,7 +73,15 @@ class GraspGeometry:
         the first contact to it): two rows; on a box face only the second, since the first
         contact's alignment rows (``alignment_rows``) keep the digit's line of contact, and
         the second point, in the face. The contact forces are unchanged (three multipliers
-        per contact in the DEL equations, from the full rows)."""
+        per contact in the DEL equations, from the full rows).
+
+        ``object_frame=True`` gives the position rows as ``e`` in the object's frame (``d_i .
+        e``): an overconstrained grasp keeps only some of the held rows
+        (``independent_held_rows``), chosen at the closure posture, and world components
+        chosen there become dependent when the grasp turns (all rows kept, the frame makes no
+        difference to the feasible set, and the world's is used). The power grasp's 23 rows of 30, in world components, had a smallest
+        singular value of 8e-7 at its 58th node, against 1.5e-4 at closure, and J2 crawled
+        with multipliers of 1e7 (docs/2026-12-24-power-grasp-held-rows.md)."""
         shared = self.shared_bodies() if held else {}
         rows = []
         for c in range(self.nc):
@@ -88,7 +96,7 @@ class GraspGeometry:
                 # contact in the face, and the second point with it: its row along n is implied)
                 rows.append(ca.dot(ca.cross(n, d), e) / ca.norm_2(d))
                 continue
-            rows.append(e)
+            rows.append(ca.vertcat(*(ca.dot(qo[3 * i:3 * i + 3], e) for i in (1, 2, 3))) if object_frame else e)
             if self.rows == 4:
                 # (eq. 3.19 with t = d3, the digit cylinder's axis, and o fixed in the object)
                 rows.append(ca.dot(qb[9:12], director_vector(qo, o_obj[c, :])))
@@ -115,7 +123,7 @@ class GraspGeometry:
         return ca.vertcat(*rows)
 
     def independent_held_rows(self, closure: dict, q_obj_start: np.ndarray) -> tuple[list[int], list[int]]:
-        """The rows of ``contact_rows(held=True)`` and of ``alignment_rows`` that the
+        """The rows of ``contact_rows(held=True, object_frame=True)`` and of ``alignment_rows`` that the
         manipulation nodes keep: a largest independent set of them (a QR with column pivoting
         of their Jacobian's transpose, in the hand's joint angles and the object's six motions,
         at the closure posture). A planar hand, such as a parallel gripper whose joint axes are
@@ -124,26 +132,59 @@ class GraspGeometry:
         gripper's pinch of a ball (``tests/test_unseen_gripper.py``). Kept in, the constraint
         Jacobian is rank-deficient at every manipulation node, the multipliers are not
         determined, and IPOPT crawled at violations of 1e-6 with a dual infeasibility of 3e4.
-        The human hands' rows have full rank (``test_contacts_after_closure_have_no_redundant_rows``)
-        and are all kept. Soft contacts are not reduced (their spin rows depend on the
+        The two-finger and tripod grasps' rows have full rank
+        (``test_contacts_after_closure_have_no_redundant_rows``) and are all kept; the power
+        grasp's 30 have rank 23 (each middle phalanx holds five rows on three joints). Soft contacts are not reduced (their spin rows depend on the
         object-fixed tangent, a variable without a value at the closure posture)."""
-        c = closure
-        theta, xi = ca.SX.sym("theta", self.model.nu), ca.SX.sym("xi", 6)
-        qo = q_obj_start + rigid_body_null_space(ca.DM(q_obj_start)) @ xi
-        q, rho, rho_o = self.model.Phi(theta), ca.DM(c["rho"]), ca.DM(c["rho_obj"])
-        o_obj = ca.DM(self.nc, 3) if self.rows == 4 else ca.DM(self.nc, 0)
-        held = self.contact_rows(q, qo, rho, rho_o, o_obj, held=True)
-        aligned = self.alignment_rows(q, qo, rho, rho_o)
+        _, _, held, aligned, jacobian = self._held_at_closure(closure, q_obj_start)
         n_held, n_aligned = held.shape[0], aligned.shape[0]
         if self.rows == 4:
             return list(range(n_held)), list(range(n_aligned))
-        rows = ca.vertcat(held, aligned)
-        jac = np.asarray(ca.Function("j", [theta, xi], [ca.jacobian(rows, ca.vertcat(theta, xi))])(c["theta"], np.zeros(6)))
+        jac = jacobian(ca.vertcat(held, aligned))
         _, r, pivots = qr(jac.T, mode="economic", pivoting=True)
         diag = np.abs(np.diag(r))
         rank = int(np.sum(diag > 1e-8 * max(diag.max(initial=0.0), 1e-300)))
         keep = sorted(int(i) for i in pivots[:rank])
         return [i for i in keep if i < n_held], [i - n_held for i in keep if i >= n_held]
+
+    def held_clearance_rows(self, closure: dict, q_obj_start: np.ndarray) -> list[int]:
+        """The rows of ``clearance_rows`` that the manipulation nodes keep: those that the held
+        rows (``independent_held_rows``) let change. A row whose gradient at the closure
+        posture lies in the held rows' (its derivative along their null space, in the joint
+        angles and the object's six motions, below 1e-8 of its gradient) measures a link that
+        the hold fixes to the object: the power grasp's proximal phalanges, whose joints the
+        contacts lock. Such a row keeps its closure value at every later node, where the
+        closure node's row bounds it; at the bound (a phalanx resting on the object) it is an
+        inequality with no interior at every node, and the power grasp's J2 ended in IPOPT's
+        restoration phase with the dual infeasibility stuck at 0.1-0.6 while the barrier went
+        to 1e-11 (docs/2026-12-24-power-grasp-held-rows.md). Soft contacts: all rows kept
+        (``independent_held_rows`` keeps theirs)."""
+        q, qo, held, aligned, jacobian = self._held_at_closure(closure, q_obj_start)
+        clear = jacobian(self.clearance_rows(q, qo)[0])
+        if self.rows == 4:
+            return list(range(clear.shape[0]))
+        keep_contact, keep_alignment = self.independent_held_rows(closure, q_obj_start)
+        free = null_space(jacobian(ca.vertcat(held[keep_contact], aligned[keep_alignment])))
+        along = np.linalg.norm(clear @ free, axis=1)
+        return [i for i, (a, g) in enumerate(zip(along, np.linalg.norm(clear, axis=1))) if a > 1e-8 * g]
+
+    def _held_at_closure(self, closure: dict, q_obj_start: np.ndarray):
+        """The configurations ``q`` (the hand's, of its joint angles ``theta``) and ``qo`` (the
+        object's, of its six motions ``xi`` about its start), the held rows (in the object's
+        frame) and the alignment rows in them, and a function giving an expression's Jacobian
+        in ``theta`` and ``xi`` at the closure posture."""
+        c = closure
+        theta, xi = ca.SX.sym("theta", self.model.nu), ca.SX.sym("xi", 6)
+        qo = q_obj_start + rigid_body_null_space(ca.DM(q_obj_start)) @ xi
+        q, rho, rho_o = self.model.Phi(theta), ca.DM(c["rho"]), ca.DM(c["rho_obj"])
+        o_obj = ca.DM(self.nc, 3) if self.rows == 4 else ca.DM(self.nc, 0)
+        held = self.contact_rows(q, qo, rho, rho_o, o_obj, held=True, object_frame=True)
+        aligned = self.alignment_rows(q, qo, rho, rho_o)
+
+        def jacobian(rows):
+            f = ca.Function("j", [theta, xi], [ca.jacobian(rows, ca.vertcat(theta, xi))])
+            return np.asarray(f(c["theta"], np.zeros(6)))
+        return q, qo, held, aligned, jacobian
 
     def clearance_rows(self, q, qo) -> tuple:
         """The digits' collision geometry kept out of the object (rows >= lower): spheres

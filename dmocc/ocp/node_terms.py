@@ -141,10 +141,16 @@ def node_calls(problem, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
     keep_contact, keep_alignment = problem.geometry.independent_held_rows(problem.closure, problem.q_obj_start)
     held_rows = problem.geometry.contact_rows(q, qo, rho, rho_o, o_obj, held=True)
     aligned_rows = F["alignment"](q, qo, rho, rho_o)
-    if len(keep_contact) < held_rows.shape[0]:
-        held_rows = held_rows[keep_contact]
+    if len(keep_contact) < held_rows.shape[0]:  # (a subset is chosen in the object's frame)
+        held_rows = problem.geometry.contact_rows(q, qo, rho, rho_o, o_obj, held=True, object_frame=True)[keep_contact]
     if len(keep_alignment) < aligned_rows.shape[0]:
         aligned_rows = aligned_rows[keep_alignment]
+    # and the digits' clearance rows that the hold lets change (``problem.held_clearance``: all,
+    # but for a grasp that locks a phalanx to the object)
+    clearance = ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)])
+    held_clearance = clearance
+    if len(problem.held_clearance) < clearance.size1_out(0):
+        held_clearance = ca.Function("hand_held_clearance", [th, qo], [F["clearance"](q, qo)[problem.held_clearance]])
     # passive joint damping, per unit time of the node (the DEL rows are divided by it); at
     # the ends half a node, the hand at rest before the start and after the end
     D = ca.DM(problem.damping)
@@ -163,7 +169,8 @@ def node_calls(problem, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
         "gap": ca.Function("hand_gap", [th, rho], [F["gap"](q, rho)]),
         "landing": ca.Function("hand_landing", [th_p, th, rho, step],
                                [per_contact_sumsqr((F["points"](q, rho) - F["points"](q_p, rho)) / step, problem.nc)]),
-        "clearance": ca.Function("hand_clearance", [th, qo], [F["clearance"](q, qo)]),
+        "clearance": clearance,
+        "held clearance": held_clearance,
         "alignment": ca.Function("hand_alignment", [th, qo, rho, rho_o], [aligned_rows]),
     }
 

@@ -35,8 +35,9 @@ from dmocc.program import MathematicalProgram
 def transcribe(problem) -> None:
     """Build ``problem.program`` and the problem's handles on it: ``vars`` (the variable
     blocks by name), ``weights``, ``smoothing`` and ``numbers`` (parameters), ``functions``
-    (the node functions), ``clearance_lower``, ``objective_names``, ``objective_function`` and
-    ``smoothing_function``."""
+    (the node functions), ``clearance_lower``, ``held_clearance`` (the clearance rows kept
+    after the closure: ``GraspGeometry.held_clearance_rows``), ``objective_names``,
+    ``objective_function`` and ``smoothing_function``."""
     t = Transcription(problem)
     t.hand_dynamics()
     t.object_dynamics()
@@ -84,6 +85,7 @@ class Transcription:
         if p.rows == 4:
             p.vars["o_obj"] = o_obj
         p.functions, p.clearance_lower = node_functions(p)
+        p.held_clearance = p.geometry.held_clearance_rows(p.closure, p.q_obj_start)
         self.F = p.functions
         self.dtk, self.dtm = T[0] / nk, T[1] / nm
         # q_n = Phi(theta_n) for the expressions below; the hand's DEL rows and the contact and
@@ -187,8 +189,8 @@ class Transcription:
             if p.rows == 4:
                 prog.add_constraint(tors, 0.0, np.inf, group="torsional friction", label=f"node {n}")
             # (the closure node's rows are in closure_constraints)
-            self.call(E["clearance"], p.clearance_lower, np.inf, args=(th(n), qo(n)), group="digit clearance",
-                      label=f"node {n}")
+            self.call(E["held clearance"], p.clearance_lower[p.held_clearance], np.inf, args=(th(n), qo(n)),
+                      group="digit clearance", label=f"node {n}")
             self.call(E["alignment"], args=(th(n), qo(n), rho, rho_o), group="contact alignment", label=f"node {n}")
         if p.rows == 4:
             q_k = self.qs[k]

@@ -33,6 +33,6 @@ for name, M in (("unscaled", A), ("rows normalised", A / np.linalg.norm(A, axis=
     U, s, _ = np.linalg.svd(M, full_matrices=False)
     print(f"  {name}: largest {s[0]:.3e}, smallest " + " ".join(f"{v:.2e}" for v in s[-6:]))
     for j in (1, 2):
-        weakest = np.argsort(-np.abs(U[:, -j]))[:6]
+        weakest = np.argsort(-np.abs(U[:, -j]))[:int(__import__("os").environ.get("TOPK", 6))]
         print("    " + ", ".join(f"{rows[eq[i]][0]} ({rows[eq[i]][1]}, row {rows[eq[i]][2]}) {U[i, -j]:+.2f}"
                                  for i in weakest))

@@ -322,6 +322,69 @@ def test_the_power_grasps_kept_rows_do_not_depend_on_how_the_grasp_is_turned():
         assert np.allclose(before, after, atol=1e-12) == invariant
 
 
+def test_the_power_grasps_contacts_lock_its_fingers_and_the_cylinder_in_the_palm():
+    """The power grasp's contacts lock every joint between the palm and the contact phalanges
+    (each finger's MCP flexion and abduction and PIP, the thumb's five): 17 joints plus the
+    cylinder's six in the palm, the rank 23 of the 30 held rows. The locked hold's rows
+    vanish between two nodes that differ by a rigid motion of hand and object (the mount's
+    six joints and the cylinder moved with it) and a DIP, not when a locked joint moves,
+    and they have full rank at postures far from the closure (random joint angles and a
+    random turn of the cylinder: numpy's SVD). The two-finger and tripod grasps' rows are
+    independent: no locked hold."""
+    import casadi as ca
+    from scipy.spatial.transform import Rotation
+
+    for name in ("tip_pinch_hard", "lateral_pinch", "tripod_sphere"):
+        p = GraspProblem(load(name))
+        assert p.locked_hold is None
+    problem = GraspProblem(load("power_cylinder"))
+    hold, names = problem.locked_hold, problem.joint_names
+    assert hold.body == "palm"
+    assert sorted(names[j] for j in hold.joints) == sorted(
+        [f"{f}_{j}" for f in ("index", "middle", "ring", "little") for j in ("mcp_flexion", "mcp_abduction", "pip")]
+        + [f"thumb_{j}" for j in ("cmc_flexion", "cmc_abduction", "mcp_flexion", "mcp_abduction", "ip")])
+    model, g = problem.model, problem.geometry
+    th0, th1 = ca.SX.sym("th0", model.nu), ca.SX.sym("th1", model.nu)
+    qo0, qo1 = ca.SX.sym("qo0", 12), ca.SX.sym("qo1", 12)
+    rows = ca.Function("rows", [th0, th1, qo0, qo1],
+                       [g.locked_hold_rows(hold, th0, th1, model.Phi(th0), model.Phi(th1), qo0, qo1)])
+    assert rows.size1_out(0) == 23
+    rng = np.random.default_rng(5)
+    theta = np.asarray(problem.closure["theta"], float)
+    mount = [names.index(f"wrist_free_{a}") for a in ("x", "y", "z", "rx", "ry", "rz")]
+    moved = theta.copy()
+    moved[mount] += rng.normal(size=6) * 0.1
+    moved[names.index("ring_dip")] += 0.3
+    # the cylinder carried with the palm: its pose in the palm's frame kept
+    palm = model.body("palm").index
+    q0, q1 = np.asarray(model.director_q(theta)), np.asarray(model.director_q(moved))
+    r0, r1 = (q[12 * palm + 3:12 * palm + 12].reshape(3, 3).T for q in (q0, q1))
+    x0, x1 = q0[12 * palm:12 * palm + 3], q1[12 * palm:12 * palm + 3]
+    o0 = problem.q_obj_start
+    ro0 = o0[3:12].reshape(3, 3).T
+    ro1 = r1 @ r0.T @ ro0
+    o1 = np.concatenate([x1 + r1 @ r0.T @ (o0[:3] - x0), ro1.T.ravel()])
+    assert np.abs(np.asarray(rows(theta, moved, o0, o1))).max() < 1e-12
+    locked = moved.copy()
+    locked[names.index("index_pip")] += 0.01
+    assert np.abs(np.asarray(rows(theta, locked, o0, o1))).max() > 1e-3
+    jac = ca.Function("locked_jacobian", [th0, th1, qo0, qo1], [ca.jacobian(rows(th0, th1, qo0, qo1), ca.vertcat(th1, qo1))])
+    lo, hi = problem.lower, problem.upper
+    for _ in range(3):
+        t = rng.uniform(np.maximum(lo, -2.0), np.minimum(hi, 2.0))
+        o = np.concatenate([rng.normal(size=3) * 0.05, Rotation.random(random_state=rng).as_matrix().T.ravel()])
+        j = np.asarray(jac(t, t, o, o))
+        # in the joint angles and the object's six motions (translation, rotation about its centre)
+        rot = o[3:12].reshape(3, 3).T
+        w = np.zeros((12, 6))
+        w[:3, :3] = np.eye(3)
+        for i in range(3):
+            w[3 + 3 * i:6 + 3 * i, 3:] = -np.array([[0, -rot[2, i], rot[1, i]], [rot[2, i], 0, -rot[0, i]],
+                                                   [-rot[1, i], rot[0, i], 0]])
+        sv = np.linalg.svd(np.hstack([j[:, :model.nu], j[:, model.nu:] @ w]), compute_uv=False)
+        assert sv[-1] > 1e-3 * sv[0]
+
+
 def test_the_power_grasp_keeps_only_the_clearance_rows_its_hold_lets_change():
     """The power grasp's contacts lock every joint but the four fingers' DIPs (whose distal
     phalanges carry no contact): after the closure only the clearance rows that a DIP moves

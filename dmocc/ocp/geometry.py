@@ -10,6 +10,8 @@ expressions of director configurations ``q`` (the hand) and ``qo`` (the object).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
@@ -23,6 +25,16 @@ from hand_models.objects import Box, Cylinder, default_face
 
 CLEARANCE_DEPTH = 0.5e-3  # m: deepest entry of an object edge between the clearance points of a phalanx
 CONTACT_DEPTH = 0.5e-3  # m: how far a contact digit's clearance rows may go below zero (its axis is one radius off)
+
+
+@dataclass(frozen=True)
+class LockedHold:
+    """A hold whose contacts lock the grasp (``GraspGeometry.locked_hold``): the joints
+    (indices of the joint angles) they lock, and the body in whose frame the object's pose
+    is locked."""
+
+    body: str
+    joints: list[int]
 
 
 class GraspGeometry:
@@ -167,6 +179,71 @@ class GraspGeometry:
         free = null_space(jacobian(ca.vertcat(held[keep_contact], aligned[keep_alignment])))
         along = np.linalg.norm(clear @ free, axis=1)
         return [i for i, (a, g) in enumerate(zip(along, np.linalg.norm(clear, axis=1))) if a > 1e-8 * g]
+
+    def locked_hold(self, closure: dict, q_obj_start: np.ndarray) -> LockedHold | None:
+        """The hold as locked joints and a locked pose, when the contacts lock the grasp: the
+        held rows are dependent (``independent_held_rows`` leaves some out), and every joint
+        between the contact bodies' deepest common ancestor ``body`` and the contact bodies
+        is fixed by them (no motion along the null space of the held rows' Jacobian at the
+        closure posture), their count plus the six of the object's pose relative to ``body``
+        being the rows' rank. Then the contact and alignment rows after the closure are
+        functions of those joints and that pose alone, with a Jacobian of full rank in them,
+        and ``locked_hold_rows`` (the joints and the pose unchanged from node to node) are
+        regular rows for the same motions at every posture. The power grasp: 17 joints (each
+        finger's MCP and PIP, the thumb's five) and the cylinder's pose in the palm, 23 rows,
+        the rank of its 30. A largest independent subset of the 30, chosen at the guess's
+        closure posture, was dependent to 1e-8 where the optimiser moved the closure (joint
+        angles 75 degrees and contact points 2 cm away; the best subset there, 1.8e-3), and
+        J2's first attempt ended in IPOPT's restoration (docs/2026-12-24-power-grasp-held-rows.md).
+        ``None`` for any other hold (soft contacts, independent rows, free joints on the paths)."""
+        keep_contact, keep_alignment = self.independent_held_rows(closure, q_obj_start)
+        _, _, held, aligned, jacobian = self._held_at_closure(closure, q_obj_start)
+        rank = len(keep_contact) + len(keep_alignment)
+        if self.rows == 4 or rank == held.shape[0] + aligned.shape[0]:
+            return None
+        pm = self.model.pin_model
+        chains = []
+        for c in self.contacts:
+            chain, j = [], self.model.body(c.body).pin_joint
+            while j > 0:
+                chain.append(j)
+                j = pm.parents[j]
+            chains.append(chain[::-1])  # root first
+        common = 0
+        while all(len(ch) > common and ch[common] == chains[0][common] for ch in chains):
+            common += 1
+        if common == 0:
+            return None
+        root = chains[0][common - 1]
+        path = sorted({j for ch in chains for j in ch[common:]})
+        joints = [pm.joints[j].idx_v for j in path]
+        free = null_space(jacobian(ca.vertcat(held[keep_contact], aligned[keep_alignment])))
+        moved = np.linalg.norm(free[joints], axis=1) if joints else np.zeros(0)
+        body = next((b for b in self.model.bodies if b.pin_joint == root), None)
+        if body is None or np.any(moved > 1e-8) or len(joints) + 6 != rank:
+            return None
+        return LockedHold(body=body.name, joints=joints)
+
+    def locked_hold_rows(self, hold: LockedHold, theta_prev, theta, q_prev, q, qo_prev, qo):
+        """The rows of a locked hold (``locked_hold``) between two manipulation nodes: the
+        locked joint angles unchanged, and the object's pose in the frame of ``hold.body``
+        (its directors) unchanged: the position ``R_b^T (x_O - x_b)`` (3 rows, m) and the
+        relative rotation ``M = R_rel,prev^T R_rel`` (``R_rel = R_b^T R_O``) at the identity,
+        the vee of ``(M - M^T) / 2`` (3 rows, the sine of the rotation between the nodes,
+        regular there)."""
+        b = self.model.body(hold.body).index
+
+        def pose(qh, qob):
+            qb = qh[12 * b:12 * b + 12]
+            rb = ca.horzcat(qb[3:6], qb[6:9], qb[9:12])
+            ro = ca.horzcat(qob[3:6], qob[6:9], qob[9:12])
+            return rb.T @ (qob[0:3] - qb[0:3]), rb.T @ ro
+
+        (x0, r0), (x1, r1) = pose(q_prev, qo_prev), pose(q, qo)
+        m = r0.T @ r1
+        turn = ca.vertcat(m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]) / 2
+        joints = hold.joints
+        return ca.vertcat(theta[joints] - theta_prev[joints], x1 - x0, turn)
 
     def _held_at_closure(self, closure: dict, q_obj_start: np.ndarray):
         """The configurations ``q`` (the hand's, of its joint angles ``theta``) and ``qo`` (the

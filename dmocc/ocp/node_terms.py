@@ -157,7 +157,12 @@ def node_calls(problem, F: dict[str, ca.Function]) -> dict[str, ca.Function]:
     damp = D * damping_velocity(th_p, th, th_n, h_p, h)
     damp_start = 0.5 * D * damping_velocity(th, th, th_n, h, h)
     damp_end = 0.5 * D * damping_velocity(th_p, th, th, h, h)
-    return {
+    calls = {}
+    if problem.locked_hold is not None:  # the contacts lock the grasp: its joints and pose, node to node
+        qo_p = ca.SX.sym("qo_prev", 12)
+        rows = problem.geometry.locked_hold_rows(problem.locked_hold, th_p, th, q_p, q, qo_p, qo)
+        calls["locked hold"] = ca.Function("hand_locked_hold", [th_p, th, qo_p, qo], [rows])
+    return calls | {
         "del_free": ca.Function("hand_del_free", [th_p, th, th_n, tau, h_p, h],
                                 [F["del_free"](q_p, q, q_n, P, tau, h_p, h) - damp]),
         "del_contact": ca.Function("hand_del_contact", [th_p, th, th_n, tau, h_p, h, *contact],

@@ -36,7 +36,8 @@ def transcribe(problem) -> None:
     """Build ``problem.program`` and the problem's handles on it: ``vars`` (the variable
     blocks by name), ``weights``, ``smoothing`` and ``numbers`` (parameters), ``functions``
     (the node functions), ``clearance_lower``, ``held_clearance`` (the clearance rows kept
-    after the closure: ``GraspGeometry.held_clearance_rows``), ``objective_names``,
+    after the closure: ``GraspGeometry.held_clearance_rows``), ``locked_hold`` (``None``, or the
+    joints and the pose that a grasp's contacts lock: ``GraspGeometry.locked_hold``), ``objective_names``,
     ``objective_function`` and ``smoothing_function``."""
     t = Transcription(problem)
     t.hand_dynamics()
@@ -86,6 +87,7 @@ class Transcription:
             p.vars["o_obj"] = o_obj
         p.functions, p.clearance_lower = node_functions(p)
         p.held_clearance = p.geometry.held_clearance_rows(p.closure, p.q_obj_start)
+        p.locked_hold = p.geometry.locked_hold(p.closure, p.q_obj_start)
         self.F = p.functions
         self.dtk, self.dtm = T[0] / nk, T[1] / nm
         # q_n = Phi(theta_n) for the expressions below; the hand's DEL rows and the contact and
@@ -181,7 +183,13 @@ class Transcription:
         closure_constraints(p, prog, self.qs[k], self.q_ini, rho, rho_o, th(k))
         normal_forces = []
         for n in range(k + 1, N + 1):
-            self.call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
+            if p.locked_hold is None:
+                self.call(E["contact"], args=(th(n), qo(n), rho, rho_o, o_obj), group="contact", label=f"node {n}")
+                self.call(E["alignment"], args=(th(n), qo(n), rho, rho_o), group="contact alignment",
+                          label=f"node {n}")
+            else:  # (the contact and alignment rows follow from the closure's and these)
+                self.call(E["locked hold"], args=(th(n - 1), th(n), qo(n - 1), qo(n)), group="locked hold",
+                          label=f"node {n}")
             fn, cone, tors = F["forces"](qo(n), lm(n), rho_o, mu, gamma)
             normal_forces.append(fn)
             prog.add_constraint(fn, -np.inf, 0.0, group="normal force", label=f"node {n}")
@@ -191,7 +199,6 @@ class Transcription:
             # (the closure node's rows are in closure_constraints)
             self.call(E["held clearance"], p.clearance_lower[p.held_clearance], np.inf, args=(th(n), qo(n)),
                       group="digit clearance", label=f"node {n}")
-            self.call(E["alignment"], args=(th(n), qo(n), rho, rho_o), group="contact alignment", label=f"node {n}")
         if p.rows == 4:
             q_k = self.qs[k]
             for c in range(p.nc):

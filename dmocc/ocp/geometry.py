@@ -216,7 +216,9 @@ class GraspGeometry:
             return None
         root = chains[0][common - 1]
         path = sorted({j for ch in chains for j in ch[common:]})
-        joints = [pm.joints[j].idx_v for j in path]
+        if any(pm.joints[j].nq != 1 for j in path):  # (joint angles are theta entries: one per joint)
+            return None
+        joints = [pm.joints[j].idx_q for j in path]  # (theta is Pinocchio's configuration, as in Phi)
         free = null_space(jacobian(ca.vertcat(held[keep_contact], aligned[keep_alignment])))
         moved = np.linalg.norm(free[joints], axis=1) if joints else np.zeros(0)
         body = next((b for b in self.model.bodies if b.pin_joint == root), None)

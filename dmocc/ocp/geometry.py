@@ -91,9 +91,10 @@ class GraspGeometry:
         e``): an overconstrained grasp keeps only some of the held rows
         (``independent_held_rows``), chosen at the closure posture, and world components
         chosen there become dependent when the grasp turns (all rows kept, the frame makes no
-        difference to the feasible set, and the world's is used). The power grasp's 23 rows of 30, in world components, had a smallest
-        singular value of 8e-7 at its 58th node, against 1.5e-4 at closure, and J2 crawled
-        with multipliers of 1e7 (docs/2026-12-24-power-grasp-held-rows.md)."""
+        difference to the feasible set, and the world's is used). The power grasp's 23 rows
+        of 30, in world components, had a smallest singular value of 8e-7 at its 58th node,
+        against 1.5e-4 at closure, and J2 crawled with multipliers of 1e7
+        (docs/2026-12-24-power-grasp-held-rows.md)."""
         shared = self.shared_bodies() if held else {}
         rows = []
         for c in range(self.nc):
@@ -146,8 +147,10 @@ class GraspGeometry:
         determined, and IPOPT crawled at violations of 1e-6 with a dual infeasibility of 3e4.
         The two-finger and tripod grasps' rows have full rank
         (``test_contacts_after_closure_have_no_redundant_rows``) and are all kept; the power
-        grasp's 30 have rank 23 (each middle phalanx holds five rows on three joints). Soft contacts are not reduced (their spin rows depend on the
-        object-fixed tangent, a variable without a value at the closure posture)."""
+        grasp's 30 have rank 23 (each middle phalanx holds five rows on three joints), and
+        it is held by ``locked_hold`` instead. Soft contacts are not reduced (their spin rows
+        depend on the object-fixed tangent, a variable without a value at the closure
+        posture)."""
         _, _, held, aligned, jacobian = self._held_at_closure(closure, q_obj_start)
         n_held, n_aligned = held.shape[0], aligned.shape[0]
         if self.rows == 4:

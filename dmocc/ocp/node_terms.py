@@ -91,14 +91,16 @@ def node_functions(problem) -> tuple[dict[str, ca.Function], np.ndarray]:
         fnc = ca.dot(n_obj, force) / ca.sqrt(n_norm2)
         ft2 = ca.sumsqr(ca.cross(n_obj, force)) / n_norm2
         fn.append(fnc)
-        # Coulomb cone (eq. 3.17) squared, mu^2 f_n^2 - |f_t|^2 >= EPS^2 (with f_n <= 0): the
-        # small margin keeps the forces off the apex, where the constraint gradient vanishes.
-        # (As the concave -mu f_n - sqrt(|f_t|^2 + EPS^2) >= 0, the same set, with the torsional
-        # row likewise and the spin in N, the J0s of four drawn soft tip pinches from the
-        # kinematic guess took up to 3 times as many iterations, and two of their J2s 5-7 times.)
-        cone.append(mu**2 * fnc**2 - ft2 - CONE_EPS**2)
+        # Coulomb cone (eq. 3.17) with a margin, -mu f_n - sqrt(|f_t|^2 + EPS^2) >= 0 (in N; it
+        # implies f_n <= -EPS / mu): its gradient in the force has a norm between mu and
+        # sqrt(1 + mu^2) everywhere. Squared, mu^2 f_n^2 - |f_t|^2 >= EPS^2 with f_n <= 0 (the
+        # same set), the gradient shrinks to 2 mu EPS at the apex and vanishes between the
+        # sheets: a power grasp's J2 whose palm unloads at lift-off (robustness draw 0164) drove
+        # the palm's f_n to +2e-6 N, with multipliers of 5e17 on its cone, and IPOPT stalled for
+        # over 40 minutes; this form solves it in 73 iterations (docs/2026-12-24-cone-apex.md).
+        cone.append(-mu * fnc - ca.sqrt(ft2 + CONE_EPS**2))
         if problem.rows == 4:  # torsional friction (eq. 3.20 as rebuilt): |m_n| <= gamma (-f_n)
-            # in N^2 like the cone: f_n^2 - (m_n / gamma)^2 >= EPS^2. Written as gamma^2 f_n^2 -
+            # in N^2: f_n^2 - (m_n / gamma)^2 >= EPS^2. Written as gamma^2 f_n^2 -
             # m_n^2, its gradient was gamma^2 = 4e-6 times the cone's, and Newton steps could not
             # close a 1e-9 violation of it near the apex (tip_pinch_soft J3)
             tors.append(fnc**2 - (SPIN_ARM * lc[3] / gamma) ** 2 - CONE_EPS**2)

@@ -582,3 +582,34 @@ def test_the_object_and_the_digits_keep_their_ramps_in_metres(tip_pinch):
         q_a, q_b = (problem.model.director_q(sol.variables["theta"][n]) for n in (k - j, k - j + 1))
         step = np.asarray(points(q_b, rho) - points(q_a, rho), float).reshape(-1, 3)
         assert np.all(np.linalg.norm(step, axis=1) <= j * sc.landing_step * (1 + 1e-6)), (j, step)
+
+
+def test_the_friction_cone_row_keeps_its_slope_where_a_contact_unloads(tip_pinch, rng):
+    """Eq. 3.17 as posed: the row is >= 0 exactly for forces that push with |f_t| <= mu (-f_n)
+    (up to the 1 mN margin), and its gradient in the force has a norm of at least mu also
+    where the force vanishes or pulls, where the squared cone's (mu^2 f_n^2 - |f_t|^2) is
+    under a thousandth of that: from there Newton steps can push a contact that unloads (a power grasp's palm
+    at lift-off) back into its cone."""
+    from dmocc.ocp.node_terms import CONE_EPS
+
+    problem, sol = tip_pinch
+    k, rows, mu = problem.nk, problem.rows, problem.scenario.friction
+    qo, rho_o = sol.derived["q_obj"][k + 1], sol.variables["rho_obj"]
+    lam = ca.SX.sym("lam", rows * problem.nc)
+    forces = problem.functions["forces"]
+    fn_cone = ca.Function("fn_cone", [lam], forces(qo, lam, rho_o, mu, problem.scenario.torsional_friction)[:2])
+    grad = ca.Function("grad", [lam], [ca.jacobian(fn_cone(lam)[1][0], lam)[0, :3]])
+    n = problem.obj.contact_frame(qo, rho_o[0], problem.geometry.faces[0])[:, 0]
+    t = np.cross(n, rng.standard_normal(3))
+    t /= np.linalg.norm(t)
+    for f_n, f_t in ((0.0, 0.0), (1e-6, 0.0), (-1e-4, 1e-5), (-0.3, 0.1), (-0.3, 0.3)):
+        v = np.zeros(rows * problem.nc)
+        v[:3] = f_n * n + f_t * t
+        fn, cone = (np.asarray(a, float).ravel() for a in fn_cone(v))
+        assert fn[0] == pytest.approx(f_n, rel=1e-9, abs=1e-15)
+        assert (cone[0] >= 0) == (f_n < 0 and np.hypot(f_t, CONE_EPS) <= mu * -f_n), (f_n, f_t)
+        slope = np.linalg.norm(np.asarray(grad(v), float))
+        assert mu <= slope * (1 + 1e-12) <= np.hypot(1, mu) * (1 + 1e-12), (f_n, f_t, slope)
+        squared = np.linalg.norm(2 * mu**2 * f_n * n - 2 * f_t * t)
+        if abs(f_n) <= 1e-4:
+            assert squared < 1e-3 * slope

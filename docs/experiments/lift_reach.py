@@ -10,7 +10,6 @@ import sys
 import numpy as np, casadi as ca
 from dmocc.ocp.problem import GraspProblem
 from dmocc.scenario import load
-from dmocc.lagrangian import rigid_body_null_space
 for name in sys.argv[1:]:
     p = GraspProblem(load(name)); g = p.geometry; c = p.closure
     theta, xi = ca.SX.sym("theta", g.model.nu), ca.SX.sym("xi", 6)

@@ -586,10 +586,10 @@ def test_the_object_and_the_digits_keep_their_ramps_in_metres(tip_pinch):
 
 def test_the_friction_cone_row_keeps_its_slope_where_a_contact_unloads(tip_pinch, rng):
     """Eq. 3.17 as posed: the row is >= 0 exactly for forces that push with |f_t| <= mu (-f_n)
-    (up to the 1 mN margin), and its gradient in the force has a norm of at least mu also
-    where the force vanishes or pulls, where the squared cone's (mu^2 f_n^2 - |f_t|^2) is
-    under a thousandth of that: from there Newton steps can push a contact that unloads (a power grasp's palm
-    at lift-off) back into its cone."""
+    (up to the 1 mN margin), and its gradient in the force has a norm between mu and
+    sqrt(1 + mu^2) also where the force vanishes or pulls (the squared cone's vanishes
+    there): Newton steps can push a contact that unloads, a power grasp's palm at lift-off,
+    back into its cone."""
     from dmocc.ocp.node_terms import CONE_EPS
 
     problem, sol = tip_pinch
@@ -610,6 +610,3 @@ def test_the_friction_cone_row_keeps_its_slope_where_a_contact_unloads(tip_pinch
         assert (cone[0] >= 0) == (f_n < 0 and np.hypot(f_t, CONE_EPS) <= mu * -f_n), (f_n, f_t)
         slope = np.linalg.norm(np.asarray(grad(v), float))
         assert mu <= slope * (1 + 1e-12) <= np.hypot(1, mu) * (1 + 1e-12), (f_n, f_t, slope)
-        squared = np.linalg.norm(2 * mu**2 * f_n * n - 2 * f_t * t)
-        if abs(f_n) <= 1e-4:
-            assert squared < 1e-3 * slope

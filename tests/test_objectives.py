@@ -27,7 +27,8 @@ def test_the_thesis_objectives_are_registered_in_the_weight_order():
 def test_a_registered_objective_is_built_into_the_problem_and_solved_for(solved_j0):
     """J5, half the squared joint torques at the closure node, registered before the build: the
     problem weighs six objectives, evaluates J5 as numpy does, and solving J5 from J0's
-    solution lowers it, with every constraint held."""
+    solution lowers it below both J0's and J2's (solved from the same start), with every
+    constraint held."""
     j0 = solved_j0("tip_pinch_hard")[1]
 
     @objectives.register("J5", "squared torques at closure (N^2 m^2)")
@@ -48,7 +49,10 @@ def test_a_registered_objective_is_built_into_the_problem_and_solved_for(solved_
     solution = problem.solve("J5", initial_guess=j0)
     assert solution.success, solution.status
     assert solution.objectives["J5"] == pytest.approx(j5(solution), rel=1e-12)
-    # most of that torque holds the hand against gravity in the closure posture: J5 went
-    # 2.89 -> 2.73 (-5 %) from the J0 of 2026-12-24 (df7bca4), far beyond the solver's tolerance
-    assert j5(solution) < 0.98 * j5(j0)
+    # Most of that torque holds the hand against gravity in the closure posture, so no solve
+    # lowers it much (2026-12-24, df7bca4: 2.89 at J0's solution, 2.81-2.90 at J1-J4's, 2.73 at
+    # J5's); minimising J5 must beat both the start and a solve for another objective.
+    j2 = problem.solve("J2", initial_guess=j0)
+    assert j2.success, j2.status
+    assert j5(solution) < min(j5(j0), j5(j2)) - 1e-3
     assert "J5" not in objectives.names()  # a problem built now weighs the thesis' five

@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from dmocc.derivatives import structured_derivatives
-from dmocc.polish import project
+from dmocc.polish import Polish, project
 from dmocc.results import (GroupViolations, Violation, read_result, violation_records, violations_from_records,
                            write_result)
 
@@ -471,9 +471,7 @@ class MathematicalProgram:
         s = self._solver(solver, options, verbose)
         x0 = self._vec(self._vars, "x0") if initial_guess is None else np.asarray(initial_guess, float)
         p = self._vec(self._params, "x0")
-        lbx, ubx = self._vec(self._vars, "lb"), self._vec(self._vars, "ub")
-        lbg = np.concatenate(self._lbg) if self._lbg else np.zeros(0)
-        ubg = np.concatenate(self._ubg) if self._ubg else np.zeros(0)
+        lbx, ubx, lbg, ubg = self._bounds()
         if not np.all(np.isfinite(x0)):
             bad = [b.name for b in self._vars if not np.all(np.isfinite(b.x0))]
             raise ValueError(f"the initial guess has NaN or inf in {bad}")
@@ -513,6 +511,23 @@ class MathematicalProgram:
         result.converged = converged
         return result
 
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(lbx, ubx, lbg, ubg)``: the variables' and the constraints' bounds."""
+        lbg = np.concatenate(self._lbg) if self._lbg else np.zeros(0)
+        ubg = np.concatenate(self._ubg) if self._ubg else np.zeros(0)
+        return self._vec(self._vars, "lb"), self._vec(self._vars, "ub"), lbg, ubg
+
+    def project(self, x: np.ndarray, max_steps: int = 16, tol: float = CONSTR_VIOL_TOL) -> Polish:
+        """``x`` (clipped into the variables' bounds) moved towards the constraints by the
+        least-norm Newton projection of :func:`dmocc.polish.project`, at the present parameter
+        values: the start of a solve that should stay near ``x`` (a coarser grid's solution
+        interpolated, ``dmocc.refine``). The result holds the point and its largest violation,
+        which may stay above ``tol`` after ``max_steps``."""
+        lbx, ubx, lbg, ubg = self._bounds()
+        x = np.clip(np.asarray(x, float), lbx, ubx)
+        return project(x, self._vec(self._params, "x0"), self._jac_g(), lbx, ubx, lbg, ubg, tol=tol,
+                       max_steps=max_steps)
+
     def _jac_g(self) -> ca.Function:
         """``(x, p) -> (g, dg/dx)``: the assembled Jacobian of kept calls, else CasADi's."""
         if "jac_g" not in self._solvers:
@@ -531,8 +546,7 @@ class MathematicalProgram:
         p = self._vec(self._params, "x0") if p is None else p
         x = np.asarray(x, float)
         g = np.asarray(g_fn(x, p)).ravel()
-        lbg = np.concatenate(self._lbg) if self._lbg else np.zeros(0)
-        ubg = np.concatenate(self._ubg) if self._ubg else np.zeros(0)
+        _, _, lbg, ubg = self._bounds()
         viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
         viol[~np.isfinite(g)] = np.inf
         groups: dict[str, Violation] = {}

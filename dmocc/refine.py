@@ -29,8 +29,14 @@ kept, and the report names the levels that were solved again.
 An interpolated start can also lead nowhere: the soft tip pinch's J3 at 120 + 120 nodes left
 its start (7e-3 off its constraints) for violations of 1e-2 to 1.5 and had not finished after
 100 minutes, while from that level's J2 solution it took 88 iterations. So a level of an
-objective other than J0 and J2 has :data:`FIRST_ATTEMPT_ITER` iterations and
-:data:`FIRST_ATTEMPT_WALL` seconds from the interpolated start; if that fails, the level solves
+objective other than J0 and J2 starts from the interpolant moved onto its constraints first
+(up to :data:`PROJECTION_STEPS` steps of the least-norm Newton projection,
+``MathematicalProgram.project``: the lateral pinch's J3 interpolant at 120 + 120 nodes, 2.0e-2
+off its constraints, came within 4e-4 of them; J3 from there took 149 iterations, on the coarse
+level's branch, where from the interpolant itself IPOPT had cycled for 400 iterations and the
+path below found another optimum, 4.8 deg RMS away). That first attempt has
+:data:`FIRST_ATTEMPT_ITER` iterations and
+:data:`FIRST_ATTEMPT_WALL` seconds; if it fails, the level solves
 J2 at the coarser level from its solution, J2 here from that interpolated (the path of ``dmocc
 refine --objective J2``, which converged in every bundled scenario; J2 at 120 nodes from the J3
 interpolant spent 240 s in one iteration) and the objective from it (its report names the
@@ -66,6 +72,9 @@ from hand_models.rotations import director_rotation
 # iterations; the soft tip pinch's J3 at 120 + 120 nodes spent 370 s in its 24th iteration)
 FIRST_ATTEMPT_ITER = 400
 FIRST_ATTEMPT_WALL = 1200.0
+# Newton projection steps of that start (each one factorisation of the constraints' Jacobian;
+# 16 took the lateral pinch's J3 interpolant at 120 + 120 nodes from 2.0e-2 to 4.0e-4 in 62 s)
+PROJECTION_STEPS = 16
 
 
 @dataclass
@@ -201,8 +210,10 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
             guess = interpolate(solutions[-1], problem)
         # every level minimises the level-0 weighted sum (the terms scaled as level 0 was)
         via = level > 0 and objective not in ("J0", "J2")
+        if via:
+            guess = _projected(problem, guess, level, log)
         sol = _solve_level(problem, objective, guess, solutions[0] if solutions else None,
-                           f"level {level - 1}, interpolated" if level else "J0's solution",
+                           (f"level {level - 1}, interpolated" + " and projected" * via) if level else "J0's solution",
                            {"max_iter": FIRST_ATTEMPT_ITER, "max_wall_time": FIRST_ATTEMPT_WALL} if via else None)
         if via and not sol.success:
             log(f"[level {level}] {objective} from the interpolated start: {sol.status} after {sol.iterations} "
@@ -268,6 +279,18 @@ def _saved_level(out, level: int, problem, objective: str, log):
     log(f"[level {level}] {objective} from {path} (a previous run): {sol.iterations} iterations; "
         f"audit {sol.audit.verdict()}")
     return sol
+
+
+def _projected(problem, values: dict, level: int, log) -> dict:
+    """``values`` moved towards ``problem``'s constraints (``MathematicalProgram.project``)."""
+    program = problem.program
+    x = problem.pack(values)
+    t0 = time.perf_counter()
+    polish = program.project(x, max_steps=PROJECTION_STEPS)
+    before = program.evaluate(x).max_violation
+    log(f"[level {level}] the interpolant projected onto the constraints: violation {before:.1e} -> "
+        f"{polish.violation:.1e} in {polish.steps} Newton steps ({time.perf_counter() - t0:.0f} s)")
+    return program.unpack(polish.x)
 
 
 def _solve_level(problem, objective: str, guess, weights, origin: str, options: dict | None = None):

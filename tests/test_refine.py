@@ -51,6 +51,27 @@ def test_the_interpolated_solution_fits_the_finer_grid_and_keeps_the_coarse_node
 
 
 
+def test_the_projected_interpolant_is_nearer_the_finer_grids_constraints_and_its_coarse_nodes(tip_pinch_j0,
+                                                                                                 fine_tip_pinch):
+    """The refinement's start for J1, J3, J4 (``dmocc.refine._projected``): the J0 solution
+    interpolated onto 2N nodes and moved by the least-norm Newton projection. Its largest
+    violation of the 2N program's constraints and bounds drops tenfold or more, and the joints
+    at the coarse nodes stay within 0.5 deg of the coarse solution's."""
+    from dmocc.refine import _projected
+
+    problem, sol = tip_pinch_j0
+    fine = fine_tip_pinch
+    values = interpolate(sol, fine)
+    before = fine.program.evaluate(fine.pack(values)).max_violation
+    lines = []
+    projected = _projected(fine, values, 1, lines.append)
+    after = fine.program.evaluate(fine.pack(projected)).max_violation
+    assert before > 1e-6 and after < before / 10, (before, after)
+    theta = np.asarray(fine.full_values(projected)["theta"], float)[::2]
+    assert np.degrees(np.abs(theta - sol.variables["theta"]).max()) < 0.5
+    assert "projected onto the constraints" in lines[0]
+
+
 def _ramp_bounds(problem, event: str) -> list[float]:
     prog = problem.program
     return [float(ub[0]) for c, ub in zip(prog._constraints, prog._ubg) if c.group == f"rest at the {event}"]
@@ -140,8 +161,9 @@ def test_a_coarser_level_is_solved_again_on_the_branch_a_finer_level_found(monke
 
 
 def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypatch):
-    """J3 at level 1 fails within its first attempt's iterations from the interpolated start
-    (FIRST_ATTEMPT_ITER and FIRST_ATTEMPT_WALL, IPOPT options): J2 at level 0 from its J3, J2 at
+    """J3 at level 1 fails within its first attempt's iterations from the interpolated start,
+    projected onto the level's constraints (FIRST_ATTEMPT_ITER and FIRST_ATTEMPT_WALL, IPOPT
+    options): J2 at level 0 from its J3, J2 at
     level 1 from that interpolated, then J3 from that J2 with level 0's weights; the report
     names the start, and the level's iterations count all four solves."""
     import dmocc.refine as refine_module
@@ -167,9 +189,10 @@ def test_a_level_that_leads_nowhere_from_its_interpolant_starts_via_J2(monkeypat
 
     Scenario = _stand_in_levels(monkeypatch, refine_module, Problem)
     monkeypatch.setattr(refine_module, "interpolate", lambda sol, problem: {"from": "interpolated"})
+    monkeypatch.setattr(refine_module, "_projected", lambda problem, values, level, log: {**values, "from": "projected"})
     solutions, _ = refine_module.refine(Scenario(0), "J3", levels=2, log=lambda line: None)
     limit = {"max_iter": refine_module.FIRST_ATTEMPT_ITER, "max_wall_time": refine_module.FIRST_ATTEMPT_WALL}
-    assert calls == [(0, "J0", None, "interpolated"), (0, "J3", None, "J0"), (1, "J3", limit, "interpolated"),
+    assert calls == [(0, "J0", None, "interpolated"), (0, "J3", None, "J0"), (1, "J3", limit, "projected"),
                      (0, "J2", None, "J3"), (1, "J2", None, "interpolated"), (1, "J3", None, "J2")]
     assert solutions[1].success and solutions[1].info["refine_start"] == "level 0, via J2 at levels 0 and 1"
     assert solutions[1].iterations == refine_module.FIRST_ATTEMPT_ITER + 3

@@ -590,7 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("refine", help="mesh refinement: one objective at N, 2N, 4N nodes per phase",
                        description="Solve a scenario for one objective on its default grid (J0 from the kinematic "
                                    "guess, then the objective from J0), then with 2, 4, ... times the nodes per "
-                                   "phase, each level from the coarser solution interpolated onto its grid. The "
+                                   "phase, each level from the coarser solution interpolated onto its grid (for J1, "
+                                   "J3 and J4 moved onto the level's constraints by Newton projection first). The "
                                    "per-step bounds are rescaled so that every level poses the same continuous "
                                    "problem (rotation per step / f, its change / f^2, support steps x f, the event ramps' "
                                    "speed bound and the smoothing's per-step weights), and every "
@@ -601,9 +602,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and durations by < 5 % and the joints by < 2 deg RMS (issue 22). Where a finer level "
                                    "finds a lower optimum, the coarser levels are solved again from it (the report's "
                                    "start column says so); run again on the same --out, it resumes from the levels saved "
-                                   "there. The finest level (4N = 120 + 120 nodes at the default grid) took under 6 "
-                                   "minutes in six of the eight bundled runs on a 2-core machine, the lateral pinch's "
-                                   "J2 21 minutes, and the soft tip pinch's J3 had not finished after 100 minutes.")
+                                   "there. The finest level (4N = 120 + 120 nodes at the default grid) took from under a "
+                                   "minute to 30 minutes in the eight bundled J2 and J3 runs, on a 2-core machine shared "
+                                   "with other solves.")
     p.add_argument("scenario", help="scenario name or .toml file")
     p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
     p.add_argument("--levels", type=int, default=3, help="grids N, 2N, ... (default 3: N, 2N, 4N)")

@@ -66,7 +66,8 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
     """J0 (from ``guess``) then ``objective`` from J0's solution, audited; the last solution,
     its time and iterations over both solves. ``max_iter``: one attempt of at most that many
     iterations per solve. A solution of this problem and objective saved in ``out/<label>``
-    by an earlier run is taken as it is (its time and iterations as recorded)."""
+    by an earlier run is taken as it is (its time and iterations as recorded), and so is a
+    saved J0 that failed (the row's outcome: its objective was never solved)."""
 
     path = _path(out, label)
     if path is not None and (path / "metadata.json").is_file():
@@ -74,7 +75,8 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
             saved = GraspSolution.load(path)
         except ResultFileError:
             saved = None
-        if saved is not None and saved.scenario_digest == problem.scenario.digest and saved.objective == objective:
+        row = saved is not None and (saved.objective == objective or (saved.objective == "J0" and not saved.success))
+        if row and saved.scenario_digest == problem.scenario.digest:
             saved.audit = audit(saved, problem.model)
             time_, its = saved.info.get("sweep_time", saved.solve_time), saved.info.get("sweep_iterations", saved.iterations)
             log(f"[{label}] {objective} from {path} (an earlier run): {saved.status}; audit {saved.audit.verdict()}")

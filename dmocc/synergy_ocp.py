@@ -79,7 +79,8 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
         if row and saved.scenario_digest == problem.scenario.digest:
             saved.audit = audit(saved, problem.model)
             time_, its = saved.info.get("sweep_time", saved.solve_time), saved.info.get("sweep_iterations", saved.iterations)
-            log(f"[{label}] {objective} from {path} (an earlier run): {saved.status}; audit {saved.audit.verdict()}")
+            solved = objective if saved.objective == objective else f"J0 (so no {objective})"
+            log(f"[{label}] {solved} from {path} (an earlier run): {saved.status}; audit {saved.audit.verdict()}")
             return saved, time_, its
     options = {"max_iter": max_iter} if max_iter else None
     first = problem.solve("J0", initial_guess=guess, progress=True, options=options)

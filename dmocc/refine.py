@@ -32,7 +32,7 @@ its start (7e-3 off its constraints) for violations of 1e-2 to 1.5 and had not f
 objective other than J0 and J2 starts from the interpolant moved onto its constraints first
 (up to :data:`PROJECTION_STEPS` steps of the least-norm Newton projection,
 ``MathematicalProgram.project``: the lateral pinch's J3 interpolant at 120 + 120 nodes, 2.0e-2
-off its constraints, came within 4e-4 of them; J3 from there took 149 iterations, on the coarse
+off its constraints, came within 3.9e-4 of them; J3 from there took 153 iterations, on the coarse
 level's branch, where from the interpolant itself IPOPT had cycled for 400 iterations and the
 path below found another optimum, 4.8 deg RMS away). That first attempt has
 :data:`FIRST_ATTEMPT_ITER` iterations and
@@ -216,7 +216,7 @@ def refine(scenario: Scenario, objective: str = "J2", levels: int = 3, out: str 
                            (f"level {level - 1}, interpolated" + " and projected" * via) if level else "J0's solution",
                            {"max_iter": FIRST_ATTEMPT_ITER, "max_wall_time": FIRST_ATTEMPT_WALL} if via else None)
         if via and not sol.success:
-            log(f"[level {level}] {objective} from the interpolated start: {sol.status} after {sol.iterations} "
+            log(f"[level {level}] {objective} from the projected interpolant: {sol.status} after {sol.iterations} "
                 f"iterations; solving J2 at level {level - 1} from its {objective}, J2 here from that interpolated, "
                 f"then {objective} from J2's solution ...")
             coarse = problems[-1].solve("J2", initial_guess=solutions[-1], progress=True)

@@ -630,7 +630,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hybrid", type=int, help="also the hybrid form, with this many independent reaching nodes")
     p.add_argument("--objective", default="J2", choices=THESIS, help="default J2")
     p.add_argument("--out", help="directory for the solutions, the table and the figure; run again on it, the "
-                                 "solves saved there are kept")
+                                 "solves saved there are kept (a failed one only if it had the same --max-iter)")
     p.add_argument("--kinematics", default="synergies", choices=("synergies", "independent"),
                    help="the fingers' joint angles at the synergy nodes: postural synergies (default) or free")
     p.add_argument("--actuation", default="independent", choices=("independent", "synergies"),

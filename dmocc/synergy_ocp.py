@@ -67,7 +67,8 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
     its time and iterations over both solves. ``max_iter``: one attempt of at most that many
     iterations per solve. A solution of this problem and objective saved in ``out/<label>``
     by an earlier run is taken as it is (its time and iterations as recorded), and so is a
-    saved J0 that failed (the row's outcome: its objective was never solved)."""
+    saved J0 that failed (the row's outcome: its objective was never solved); a saved failure
+    only if it had the same ``max_iter`` (run again with more iterations, it is solved again)."""
 
     path = _path(out, label)
     if path is not None and (path / "metadata.json").is_file():
@@ -76,7 +77,8 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
         except ResultFileError:
             saved = None
         row = saved is not None and (saved.objective == objective or (saved.objective == "J0" and not saved.success))
-        if row and saved.scenario_digest == problem.scenario.digest:
+        same_cap = row and (saved.success or saved.info.get("sweep_max_iter", "unknown") == max_iter)
+        if row and same_cap and saved.scenario_digest == problem.scenario.digest:
             saved.audit = audit(saved, problem.model)
             time_, its = saved.info.get("sweep_time", saved.solve_time), saved.info.get("sweep_iterations", saved.iterations)
             solved = objective if saved.objective == objective else f"J0 (so no {objective})"
@@ -88,7 +90,7 @@ def _solve(problem, objective: str, guess, log, label: str, max_iter: int | None
     if objective != "J0" and first.success:
         sol = problem.solve(objective, initial_guess=first, progress=True, options=options)
         time_, its = time_ + sol.solve_time, its + sol.iterations
-    sol.info["sweep_time"], sol.info["sweep_iterations"] = time_, its
+    sol.info["sweep_time"], sol.info["sweep_iterations"], sol.info["sweep_max_iter"] = time_, its, max_iter
     sol.audit = audit(sol, problem.model)
     sol.info["audit"] = sol.audit.to_dict()
     solved = objective if sol is not first or objective == "J0" else "J0 (so no " + objective + ")"

@@ -180,10 +180,11 @@ def test_the_fingers_leave_the_synergy_subspace_from_rest(hybrid):
 
 
 def test_a_resumed_sweep_keeps_a_row_whose_J0_failed(monkeypatch, tmp_path):
-    """Run again on its folder, the sweep takes a row whose J0 failed (so its objective was
-    never solved) as it was, with its recorded time and iterations, instead of solving it
-    again (n_z = 2 on the tripod: 400-570 iterations to IPOPT's infeasibility verdict); a
-    saved solution of another scenario is solved again."""
+    """Run again on its folder with the same ``max_iter``, the sweep takes a row whose J0
+    failed (so its objective was never solved) as it was, with its recorded time and
+    iterations, instead of solving it again (n_z = 2 on the tripod: 400-570 iterations to
+    IPOPT's infeasibility verdict); with another ``max_iter``, or saved for another scenario,
+    it is solved again."""
     from types import SimpleNamespace
 
     import dmocc.synergy_ocp as sweep_module
@@ -191,14 +192,17 @@ def test_a_resumed_sweep_keeps_a_row_whose_J0_failed(monkeypatch, tmp_path):
     (tmp_path / "n_z_2").mkdir()
     (tmp_path / "n_z_2" / "metadata.json").write_text("{}")
     saved = SimpleNamespace(scenario_digest="this", objective="J0", success=False, status="Infeasible_Problem_Detected",
-                            info={"sweep_time": 505.1, "sweep_iterations": 569}, solve_time=505.1, iterations=569)
+                            info={"sweep_time": 505.1, "sweep_iterations": 569, "sweep_max_iter": 800},
+                            solve_time=505.1, iterations=569)
     monkeypatch.setattr(sweep_module.GraspSolution, "load", lambda path: saved)
     monkeypatch.setattr(sweep_module, "audit", lambda sol, model=None: SimpleNamespace(verdict=lambda: "FAILS"))
     solves = []
     problem = SimpleNamespace(scenario=SimpleNamespace(digest="this"), model=None,
                               solve=lambda *args, **kwargs: solves.append(args) or pytest.fail("solved again"))
-    sol, seconds, iterations = sweep_module._solve(problem, "J2", None, lambda line: None, "n_z = 2", out=tmp_path)
+    sol, seconds, iterations = sweep_module._solve(problem, "J2", None, lambda line: None, "n_z = 2", 800, tmp_path)
     assert sol is saved and (seconds, iterations) == (505.1, 569) and not solves
+    with pytest.raises(pytest.fail.Exception, match="solved again"):  # more iterations this time
+        sweep_module._solve(problem, "J2", None, lambda line: None, "n_z = 2", 3000, tmp_path)
     problem.scenario.digest = "another"
     with pytest.raises(pytest.fail.Exception, match="solved again"):
-        sweep_module._solve(problem, "J2", None, lambda line: None, "n_z = 2", out=tmp_path)
+        sweep_module._solve(problem, "J2", None, lambda line: None, "n_z = 2", 800, tmp_path)
